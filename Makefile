@@ -1,0 +1,37 @@
+# flexrobot: `make demo` runs the main job, `make test` the suite; both set up .venv when needed.
+SHELL := /bin/bash
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.flexrobot-setup
+PIP := $(BIN)/python -m pip --disable-pip-version-check -q
+
+.PHONY: setup test demo lint bench review-shot clean
+
+setup: $(STAMP)
+
+# Rebuilt only when the pins or the packaging change, so a second `make setup` takes seconds.
+$(STAMP): requirements.txt setup.py setup.cfg package.xml $(wildcard config/*.yaml)
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "flexrobot needs Python 3.11, found " + sys.version.split()[0])'
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(PIP) install -r requirements.txt
+	$(PIP) install --no-deps --no-build-isolation -e .
+	@# PEP 660 editable wheels leave data_files out: put the ament marker, package.xml and config in share/.
+	$(BIN)/python setup.py -q install_data --install-dir $(VENV) --force
+	@rm -rf build
+	@touch $(STAMP)
+
+lint: setup
+	$(BIN)/ruff check .
+
+test: setup lint
+	$(BIN)/python -m pytest -q -p no:cacheprovider test
+
+demo: setup
+	$(BIN)/flexrobot study -o out/study
+
+bench: setup
+	for b in benchmarks/*_bench.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf out build *.egg-info

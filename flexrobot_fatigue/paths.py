@@ -1,0 +1,45 @@
+"""Where the package's shipped files live, in a source checkout, a venv or a colcon install."""
+
+import os
+import sys
+from pathlib import Path
+
+PACKAGE = "flexrobot"
+_SOURCE_CONFIG = Path(__file__).resolve().parent.parent / "config"
+
+
+def ensure_ament_prefix() -> None:
+    """Make `ament_index_python.get_package_share_directory('flexrobot')` work inside a venv.
+
+    The ROS wheels install share/ into sys.prefix but leave AMENT_PREFIX_PATH unset, so the
+    index lookup finds nothing; append sys.prefix when it holds our package marker.
+    """
+    marker = Path(sys.prefix) / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if marker.exists() and sys.prefix not in prefixes:
+        os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join([*prefixes, sys.prefix])
+
+
+def share_directory() -> Path | None:
+    """share/flexrobot of the installed package, or None when it is not installed."""
+    ensure_ament_prefix()
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    except ImportError:
+        return None
+    try:
+        return Path(get_package_share_directory(PACKAGE))
+    except PackageNotFoundError:
+        return None
+
+
+def config_file(name: str) -> Path:
+    """A shipped config file: the source tree's config/ first (editable installs stay current),
+    else share/flexrobot/config of the install."""
+    source = _SOURCE_CONFIG / name
+    if source.exists():
+        return source
+    share = share_directory()
+    if share is not None and (share / "config" / name).exists():
+        return share / "config" / name
+    return source

@@ -1,0 +1,77 @@
+"""The `flexrobot` command: one entry point, a subcommand per task.
+
+Each subcommand module offers `register(subparsers)`, which adds its parser and sets
+`func=run`; heavy imports happen inside `run`, so `flexrobot --help` stays quick.
+A user mistake (UserError, or a file that cannot be opened) ends in one line on stderr
+and exit code 2, never a traceback.
+"""
+
+import argparse
+import importlib
+import sys
+from importlib.metadata import PackageNotFoundError, version
+
+from flexrobot_fatigue.errors import UserError
+
+EXIT_USAGE = 2
+
+# Modules holding the subcommands, in the order `--help` lists them.
+SUBCOMMAND_MODULES = (
+    "flexrobot_sim.cli_sim",          # simulate, modes
+    "flexrobot_fatigue.cli",          # fatigue
+    "flexrobot_sim.study.cli",        # study
+    "flexrobot_sim.review.cli",       # review
+    "flexrobot_sim.launch",           # launch
+)
+
+
+def package_version() -> str:
+    try:
+        return version("flexrobot")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "0+unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flexrobot",
+        description="Design lightweight elastic-link robots from representative load cases "
+        "and estimate, then track, their fatigue lifetime.",
+    )
+    parser.add_argument("--version", action="version", version=f"flexrobot {package_version()}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module_name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if not module_name.startswith(exc.name or "?"):  # a missing dependency, not an absent subcommand
+                raise
+            continue
+        module.register(subparsers)
+    return parser
+
+
+def fail(message: str) -> int:
+    print(f"flexrobot: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return EXIT_USAGE if args.command is None else 0
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        return fail(str(exc))
+    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
+        return fail(f"cannot open {exc.filename!r}: {exc.strerror}" if exc.filename else str(exc))
+    except KeyboardInterrupt:
+        print("flexrobot: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
