@@ -11,7 +11,8 @@ Conventions (the elastic model computes the section loads in these):
   *positive* cut face (outward normal +x), components in the local frame, moments about the centroid:
   N = int sigma dA, My = int z sigma dA, Mz = -int y sigma dA, Mx = int (y tau_xz - z tau_xy) dA.
   Slice equilibrium without distributed load then gives dMy/dx = Qz, dMz/dx = -Qy.
-  My bends in the x-z plane (deflection w), Mz in the x-y plane (deflection v).
+  My bends in the x-z plane (deflection w), Mz in the x-y plane (deflection v).  From the Euler-
+  Bernoulli curvatures (axial strain = -y v'' - z w''): My = -E I_y w'', Mz = +E I_z v'', Mx = G I_t theta'.
 - Normal stress (Navier): sigma = N/A + My z / I_y - Mz y / I_z.
 - Shear stress tau is the wall shear tau_xs on the positive face, with the wall tangent s running
   counter-clockwise about +x (from +y towards +z).  Torsion Mx > 0 gives tau > 0 everywhere.
