@@ -47,6 +47,8 @@ class Expression:
     def __call__(self, env: Env) -> object:
         try:
             return self._fn(env)
+        except KeyError as exc:
+            raise UserError(f"constraint {self.text!r} reads {exc.args[0]!r}, which has no value") from None
         except (TypeError, ZeroDivisionError, ValueError, OverflowError) as exc:
             raise UserError(f"constraint {self.text!r} cannot be evaluated: {exc}") from None
 

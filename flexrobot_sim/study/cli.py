@@ -1,0 +1,61 @@
+"""`flexrobot study [STUDY.yaml] -o DIR [--workers N] [--scheduler tcp://HOST:PORT] [--resume]`."""
+
+import signal
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "study", help="design study: grid -> simulations -> Pareto front -> candidate lifetimes -> design",
+        description="Run the design study of the paper's Algorithm 1 and section 5: simulate every "
+        "configuration of the parameter grid on the representative load case, find the Pareto front of "
+        "mass change J_m and end-effector oscillation J_osc, estimate the fatigue lifetime of the "
+        "candidates and choose the lightest one that lasts the required life. Results are committed "
+        "to DIR/study.sqlite as they finish; DIR/results.csv, DIR/report.md and DIR/figures/ at the end.")
+    p.add_argument("study", nargs="?", default=None, metavar="STUDY.yaml",
+                   help="study file (default: the shipped config/study.yaml, the paper's section 5)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="study directory")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the machine's cores)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on this Dask distributed scheduler instead of a local pool")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the study in DIR (same study only): run only what is missing")
+    p.set_defaults(func=run)
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run(args) -> int:
+    from flexrobot_sim.study.report import describe_design
+    from flexrobot_sim.study.runner import run_study
+    from flexrobot_sim.study.spec import load_study
+
+    spec = load_study(args.study)
+    previous = signal.signal(signal.SIGTERM, _sigterm)   # a kill ends like Ctrl-C: workers stopped
+    try:
+        done = run_study(spec, args.output, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"flexrobot study: interrupted; finished configurations are saved in {args.output}; "
+              f"rerun with --resume to continue", file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    res = done.result
+    print(f"study {spec.name!r}: {res.counts.get('ok', 0)} simulated, {res.counts.get('skipped', 0)} skipped, "
+          f"{res.counts.get('error', 0)} failed; Pareto candidates: "
+          f"{', '.join(str(r.c) for r in res.candidates) or 'none'} ({done.wall_s:.1f} s, "
+          f"{done.evaluated_now} simulated now)")
+    if res.chosen is not None:
+        r = res.chosen
+        life = "infinite" if r.lifetime_h == float("inf") else f"{r.lifetime_h:.4g} h"
+        print(f"chosen design: {describe_design(res, r)}: mass {r.mass_kg:.4f} kg, J_m {r.J_m_percent:+.2f} %, "
+              f"J_osc {r.J_osc_m * 1e3:.4g} mm, lifetime {life}")
+    else:
+        print("chosen design: none")
+    print(f"reason: {res.reason}")
+    print(f"report: {done.report_path}")
+    print(f"results: {done.csv_path}")
+    return 0

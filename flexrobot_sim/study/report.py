@@ -1,0 +1,115 @@
+"""DIR/report.md: the study, its figures, the candidates and the chosen design with the reason."""
+
+import math
+import os
+from pathlib import Path
+
+from flexrobot_sim.study.results import Row, StudyResult
+
+
+def _num(v, fmt: str) -> str:
+    return "" if v is None else format(v, fmt)
+
+
+def _life(r: Row) -> str:
+    if r.lifetime_h is None:
+        return r.fatigue_status if r.fatigue_status else ("" if not r.pareto else "not evaluated")
+    return "infinite" if math.isinf(r.lifetime_h) else f"{r.lifetime_h:.4g}"
+
+
+def describe_design(result: StudyResult, r: Row) -> str:
+    """'c=3 (t1 = 3 mm, t2 = 1 mm)' in the axes' display units."""
+    parts = ", ".join(f"{a.label} = {a.display(r.params[a.key])}" for a in result.spec.axes)
+    return f"c={r.c} ({parts})"
+
+
+def _table(result: StudyResult, rows: list[Row], *, fatigue: bool) -> list[str]:
+    axes = result.spec.axes
+    head = ["c", *(f"{a.label} [{a.unit}]" if a.unit else a.label for a in axes), "mass [kg]", "J_m [%]",
+            "J_osc [mm]", "Pareto"]
+    if fatigue:
+        head += ["lifetime [h]", "critical point", "utilisation"]
+    head += ["status"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [f"**{r.c}**" if r.chosen else str(r.c),
+                 *(a.display(r.params[a.key]).removesuffix(f" {a.unit}") if a.unit else str(r.params[a.key])
+                   for a in axes),
+                 _num(r.mass_kg, ".4f"), _num(r.J_m_percent, "+.2f"),
+                 _num(None if r.J_osc_m is None else r.J_osc_m * 1e3, ".4g"), "yes" if r.pareto else ""]
+        if fatigue:
+            cells += [_life(r), r.critical_point or "", _num(r.utilisation, ".3f")]
+        cells += [r.status.replace("|", "/")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) -> str:
+    spec = result.spec
+    rel = {k: os.path.relpath(p, out_dir) for k, p in figures.items()}
+    L = [f"# Design study: {spec.name}", ""]
+    if spec.description:
+        L += [spec.description.strip(), ""]
+    L += ["Paper Algorithm 1 (grid, load-case simulations, Pareto front of J_m and J_osc) followed by "
+          "Algorithm 2 (critical cutting plane fatigue) on the Pareto candidates.", ""]
+    L += ["## Chosen design", ""]
+    if result.chosen is not None:
+        L += [f"**{describe_design(result, result.chosen)}**: mass {result.chosen.mass_kg:.4f} kg, "
+              f"J_m = {result.chosen.J_m_percent:+.2f} %, J_osc = {result.chosen.J_osc_m * 1e3:.4g} mm, "
+              f"estimated lifetime {_life(result.chosen)}"
+              f"{'' if _life(result.chosen) == 'infinite' else ' h'}.", ""]
+    else:
+        L += ["**No design chosen.**", ""]
+    L += [f"Reason: {result.reason}.", ""]
+    L += ["## Study", ""]
+    L += [f"- study file: `{spec.source}`" if spec.source else "- study: built in code",
+          f"- robot: `{spec.robot_path}`" if spec.robot_path else "- robot: the shipped default (config/robot.yaml)"]
+    for a in spec.axes:
+        L.append(f"- parameter {a.label} = `{a.key}`: {', '.join(a.display(v) for v in a.values)}")
+    if spec.set:
+        L.append("- fixed overrides: " + ", ".join(f"`{k}={v}`" for k, v in spec.set.items()))
+    ref = ", ".join(f"`{k}={v}`" for k, v in spec.reference.items()) or "the robot file as is"
+    L += [f"- reference (initial) configuration: {ref}; m_0 = {result.m0_kg:.4f} kg",
+          "- constraints: " + ("; ".join(f"`{c.text}`" for c in spec.constraints) if spec.constraints else "none"),
+          f"- configurations: {len(result.rows)} (numbered first parameter fastest), "
+          f"{result.counts.get('ok', 0)} simulated, {result.counts.get('skipped', 0)} skipped, "
+          f"{result.counts.get('error', 0)} failed" +
+          (f", {result.counts['missing']} missing" if result.counts.get("missing") else ""),
+          "- load case: the robot file's representative trajectory q_d(t) (jerk-limited, planned from "
+          "kinematic limits, so every configuration follows the same q_d(t)); cycles: "
+          + (str(spec.cycles) if spec.cycles else "as in the robot file") + "; output rate: "
+          + (f"{spec.rate_hz:g} Hz" if spec.rate_hz else "as in the robot file"),
+          "- criteria: J_m = (m/m_0 - 1) 100 %, J_osc = max over t of the end-effector position error",
+          f"- fatigue: cutting angles {spec.angles_deg[0]:g}:{spec.angles_deg[1]:g}:{spec.angles_deg[2]:g} deg, "
+          f"Haigh {spec.haigh}, Miner {spec.miner}; required life {spec.required_life_h:g} h; "
+          "lifetime of a configuration = minimum over its critical points; utilisation = the largest "
+          "sigma_a / sigma_D,a* of any counted cycle at the critical point (below 1: no damage, infinite life)", ""]
+    L += ["## Figures", ""]
+    captions = {"matrix": "Fig. 3 - configuration matrix", "pareto": "Fig. 4 - Pareto front",
+                "lifetime": "Fig. 5 - estimated lifetime of the candidates (^ infinite)"}
+    for key, cap in captions.items():
+        if key in rel:
+            L += [f"![{cap}]({rel[key]})", "", f"*{cap}*", ""]
+    L += ["## Pareto candidates", ""]
+    L += _table(result, result.candidates, fatigue=True) if result.candidates else ["(none)"]
+    L += ["", "## All configurations", ""]
+    L += _table(result, result.rows, fatigue=True)
+    skipped = [r for r in result.rows if r.status == "skipped"]
+    failed = [r for r in result.rows if r.status.startswith("error")]
+    if skipped:
+        L += ["", "## Skipped by constraints", ""]
+        L += [f"- c={r.c}: {r.note}" for r in skipped]
+    if failed:
+        L += ["", "## Failed configurations", ""]
+        L += [f"- c={r.c}: {r.status}" for r in failed]
+    L += ["", "Per-configuration runs: `runs/cNN.mcap` (same MCAP as `flexrobot simulate -o`); all numbers: "
+          "`results.csv` (SI units).", ""]
+    return "\n".join(L)
+
+
+def write_report(result: StudyResult, path: Path, figures: dict[str, Path], out_dir: Path) -> Path:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_text(render_report(result, figures, Path(out_dir)))
+    tmp.replace(path)
+    return path

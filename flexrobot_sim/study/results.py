@@ -1,0 +1,188 @@
+"""From committed rows to the study result: criteria, Pareto set, final design, results.csv.
+
+J_m = (m(p)/m_0 - 1) 100 % and J_osc = max_t |Delta r_E| (paper sec. 3.2); the candidates are
+the Pareto set of (J_m, J_osc), both minimised (eq. (3)); the final design is the lightest
+candidate whose estimated lifetime meets the required life (sec. 5.2).
+"""
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flexrobot_sim.study.pareto import pareto_mask
+from flexrobot_sim.study.spec import Configuration, StudySpec, plain
+
+FIXED_COLUMNS = ("mass_kg", "J_m_percent", "J_osc_m", "pareto", "lifetime_h", "chosen", "status",
+                 "t_task_s", "critical_point", "utilisation", "note")
+
+
+@dataclass
+class Row:
+    """One configuration in the final result (SI; lifetime_h in hours, None = not evaluated)."""
+
+    c: int
+    k: tuple[int, ...]
+    params: dict
+    status: str
+    mass_kg: float | None = None
+    J_m_percent: float | None = None
+    J_osc_m: float | None = None
+    t_task_s: float | None = None
+    pareto: bool = False
+    lifetime_h: float | None = None
+    critical_point: str | None = None
+    utilisation: float | None = None      # max sigma_a / sigma_D,a* at the critical point (>= 1: damage)
+    fatigue_status: str | None = None
+    chosen: bool = False
+    note: str | None = None
+    mcap: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass
+class StudyResult:
+    spec: StudySpec
+    m0_kg: float
+    rows: list[Row]
+    chosen: Row | None
+    reason: str
+    counts: dict = field(default_factory=dict)
+
+    @property
+    def candidates(self) -> list[Row]:
+        """Pareto candidates ordered by J_m (lightest first)."""
+        return sorted((r for r in self.rows if r.pareto), key=lambda r: (r.J_m_percent, r.J_osc_m, r.c))
+
+
+def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, dict],
+             fatigue: dict[int, dict], m0_kg: float) -> StudyResult:
+    """Combine the grid, the committed configuration rows and the fatigue rows."""
+    rows = []
+    for cfg in configs:
+        s = stored.get(cfg.c)
+        if cfg.skipped_by is not None:
+            rows.append(Row(cfg.c, cfg.k, cfg.params, "skipped", note=f"constraint {cfg.skipped_by}"))
+            continue
+        if s is None:
+            rows.append(Row(cfg.c, cfg.k, cfg.params, "missing"))
+            continue
+        row = Row(cfg.c, cfg.k, cfg.params, s["status"], mcap=s.get("mcap"))
+        if row.ok:
+            row.mass_kg, row.J_osc_m, row.t_task_s = s["mass_kg"], s["J_osc_m"], s["t_task_s"]
+            row.J_m_percent = (row.mass_kg / m0_kg - 1.0) * 100.0
+        rows.append(row)
+    mark_pareto(rows)
+    for row in rows:
+        f = fatigue.get(row.c)
+        if row.pareto and f is not None:
+            row.fatigue_status = f["status"]
+            if f["status"] == "ok":
+                row.lifetime_h = f["lifetime_s"] / 3600.0
+                row.critical_point = f["critical_point"]
+                crit = next((p for p in f["points"] if p.get("name") == row.critical_point), {})
+                u = crit.get("utilisation")
+                row.utilisation = float(u) if u is not None and math.isfinite(u) else None
+    chosen, reason = choose(rows, spec.required_life_h)
+    if chosen is not None:
+        chosen.chosen = True
+    counts = {s: sum(1 for r in rows if _kind(r.status) == s) for s in ("ok", "skipped", "error", "missing")}
+    return StudyResult(spec, m0_kg, rows, chosen, reason, counts)
+
+
+def _kind(status: str) -> str:
+    return "error" if status.startswith("error") else status
+
+
+def mark_pareto(rows: list[Row]) -> None:
+    """Set row.pareto on the non-dominated ok rows of (J_m, J_osc)."""
+    ok = [r for r in rows if r.ok]
+    if not ok:
+        return
+    mask = pareto_mask(np.array([[r.J_m_percent, r.J_osc_m] for r in ok]))
+    for r, m in zip(ok, mask, strict=True):
+        r.pareto = bool(m)
+
+
+def _hours(h: float | None) -> str:
+    if h is None:
+        return "not evaluated"
+    return "infinite" if math.isinf(h) else f"{h:.4g} h"
+
+
+def choose(rows: list[Row], required_life_h: float) -> tuple[Row | None, str]:
+    """The lightest Pareto candidate whose lifetime >= required_life_h, and why."""
+    cands = sorted((r for r in rows if r.pareto), key=lambda r: (r.mass_kg, r.J_osc_m, r.c))
+    if not cands:
+        return None, "no configuration was simulated successfully, so there is no Pareto candidate"
+    evaluated = [r for r in cands if r.lifetime_h is not None]
+    meeting = [r for r in evaluated if r.lifetime_h >= required_life_h]
+    if not meeting:
+        failed = [r for r in cands if r.lifetime_h is None]
+        if not evaluated:
+            return None, (f"the lifetime of no Pareto candidate could be estimated "
+                          f"({', '.join(f'c={r.c}: {r.fatigue_status}' for r in failed)})")
+        best = max(evaluated, key=lambda r: r.lifetime_h)
+        return None, (f"no Pareto candidate reaches the required life of {required_life_h:g} h; the "
+                      f"longest-lived is c={best.c} with {_hours(best.lifetime_h)}")
+    pick = meeting[0]
+    lighter = cands[:cands.index(pick)]    # sorted by mass: these are lighter and fall short
+    why = (f"c={pick.c} is the lightest Pareto candidate (J_m = {pick.J_m_percent:+.2f} %, "
+           f"J_osc = {pick.J_osc_m * 1e3:.3f} mm) whose estimated lifetime ({_hours(pick.lifetime_h)}) "
+           f"meets the required {required_life_h:g} h")
+    if lighter:
+        why += "; the lighter candidates fall short: " + ", ".join(
+            f"c={r.c} ({_hours(r.lifetime_h) if r.lifetime_h is not None else r.fatigue_status})"
+            for r in lighter)
+    return pick, why
+
+
+def _fmt(v) -> str:
+    """Exact, round-trippable CSV text: repr for floats, 'inf' for infinity, '' for None."""
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else repr(v)
+    if isinstance(v, tuple | list):
+        return json.dumps(plain(v))
+    return str(v)
+
+
+def columns(spec: StudySpec) -> list[str]:
+    return ["c", *spec.keys, *FIXED_COLUMNS]
+
+
+def to_csv(result: StudyResult) -> str:
+    """results.csv text: one row per configuration in order of c."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns(result.spec))
+    for r in result.rows:
+        w.writerow([r.c, *(_fmt(r.params[k]) for k in result.spec.keys), _fmt(r.mass_kg),
+                    _fmt(r.J_m_percent), _fmt(r.J_osc_m), int(r.pareto), _fmt(r.lifetime_h),
+                    int(r.chosen), r.status, _fmt(r.t_task_s), _fmt(r.critical_point), _fmt(r.utilisation),
+                    _fmt(r.note)])
+    return buf.getvalue()
+
+
+def write_csv(result: StudyResult, path: Path) -> Path:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_text(to_csv(result))
+    tmp.replace(path)
+    return path
+
+
+def read_csv(path: Path) -> list[dict]:
+    """results.csv rows as dicts of strings (for tests and the review tool)."""
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))

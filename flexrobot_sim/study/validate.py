@@ -1,0 +1,21 @@
+"""Check a study against the robot before anything runs: every study parameter must be a key
+of the robot description (one clear UserError naming it otherwise)."""
+
+from flexrobot_fatigue.errors import UserError
+from flexrobot_sim.study.spec import StudySpec
+
+
+def validate_spec(spec: StudySpec) -> None:
+    from flexrobot_sim.robot import load_robot
+
+    robot = str(spec.robot_path) if spec.robot_path else None
+    ref = spec.reference_overrides()
+    try:
+        load_robot(robot, ref)
+    except UserError as exc:
+        raise UserError(f"study reference configuration: {exc}") from None
+    for axis in spec.axes:
+        try:
+            load_robot(robot, {**ref, axis.key: axis.values[0]})
+        except UserError as exc:
+            raise UserError(f"study parameter {axis.key!r}: {exc}") from None
