@@ -27,7 +27,9 @@ lint: setup
 test: setup lint
 	$(BIN)/python -m pytest -q -p no:cacheprovider test
 
+# The demo regenerates out/study from scratch (the study refuses to overwrite a foreign directory).
 demo: setup
+	rm -rf out/study
 	$(BIN)/flexrobot study -o out/study
 
 bench: setup
