@@ -1,0 +1,383 @@
+"""Streaming damage accumulator: Algorithm 2 on a history fed in chunks, in bounded memory.
+
+Per cutting plane it keeps the ASTM E1049-85 rainflow stack (the residue: reversals not yet
+closed into cycles, with strictly decreasing ranges), the last sample's tau_phi and direction
+(the running peak or valley, not yet confirmed as a reversal) and the damage, cycle count and largest
+utilisation sigma_a/sigma_D,a* of the cycles closed so far. A chunk boundary changes nothing the
+counting sees, so any split gives the batch result bit for bit; result() counts the residue as
+half cycles on a copy and leaves the state untouched. Memory is O(planes x residue length).
+
+The compiled kernel fuses eq. 7 (tau_phi = a sigma + b tau), reversal detection, three-point
+counting, Tresca, Haigh, Woehler and Miner per plane, so no (planes x samples) array is formed.
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from .cutting_plane import as_angles_deg, plane_coefficients
+from .errors import UserError
+from .haigh import HAIGH_METHODS, endurance_amplitude_scalar, haigh_code, lowest_endurance_amplitude
+from .lifetime import PointLifetime, summarise
+from .material import Material
+from .woehler import MINER_VARIANTS, ORIGINAL, damage_per_cycle, miner_code
+
+STATE_VERSION = 1
+
+
+@njit(cache=True, error_model="numpy")
+def _cycle(x1, x2, sigma_W, M, R_m, k, N_D, haigh, miner):
+    """(damage of one full cycle, utilisation) for the tau_phi cycle x1 -> x2, Tresca-mapped:
+    sigma_a = 2 tau_a = |x1 - x2|, sigma_m = 2 tau_m = x1 + x2."""
+    sigma_a = abs(x1 - x2)
+    sigma_D = endurance_amplitude_scalar(x1 + x2, sigma_W, M, R_m, haigh)
+    util = sigma_a / sigma_D if sigma_D > 0.0 else np.inf
+    return damage_per_cycle(sigma_a, sigma_D, k, N_D, miner), util
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _push(st, rg, ns, v, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor):
+    """Push reversal v onto the stack st[:ns] (rg[j] = |st[j] - st[j-1]|) and count per ASTM
+    E1049-85 rainflow counting: with X = |v - top| and Y = rg[top], X >= Y counts Y, as a half
+    cycle when Y holds the starting point (discarded), else as a full cycle (both points discarded)."""
+    if ns == 0:
+        st[0] = v
+        return 1, D, C, U
+    X = abs(v - st[ns - 1])
+    while ns >= 2 and X >= rg[ns - 1]:
+        Y = rg[ns - 1]
+        d = 0.0
+        # Y <= lowest endurance * min(1, U): no damage (Miner original) and no larger utilisation
+        if miner != ORIGINAL or Y > floor * min(1.0, U):
+            d, u = _cycle(st[ns - 2], st[ns - 1], sigma_W, M, R_m, k, N_D, haigh, miner)
+            U = max(U, u)
+        if ns == 2:
+            D += 0.5 * d
+            C += 0.5
+            st[0] = st[1]
+            ns = 1
+        else:
+            D += d
+            C += 1.0
+            ns -= 2
+        X = abs(v - st[ns - 1])
+    st[ns] = v
+    rg[ns] = X
+    return ns + 1, D, C, U
+
+
+_BLOCK = 512    # samples per reversal-detection block (the buffer stays in L1 cache)
+_PARALLEL_MIN = 200_000   # plane-samples per chunk from which threads pay off
+
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
+                fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor):
+    """Advance plane p over the chunk from pos[p]; stops early (pos[p] < n) only when its stack has
+    less than a block of room, so the caller can grow the stacks and call again.
+
+    pending[p] is the last sample's tau_phi and direction[p] the sign of the last non-zero
+    difference (0: no two distinct values yet). A sample turning the direction makes the previous
+    sample a reversal; reversals are found branch-free per block (a turn in noisy histories is a
+    coin flip a branch would mispredict), then counted.
+    """
+    n = sigma.shape[0]
+    cap = stacks.shape[1]
+    i = pos[p]
+    if i >= n:
+        return
+    ap = a[p]
+    bp = b[p]
+    st = stacks[p]
+    rg = ranges[p]
+    ns = nstack[p]
+    prev = pending[p]
+    d = direction[p]
+    D = damage[p]
+    C = cycles[p]
+    U = util[p]
+    if fresh and i == 0:
+        prev = ap * sigma[0] + bp * tau[0]
+        d = 0
+        i = 1
+    while d == 0 and i < n:
+        # before two distinct values there is no direction; the first value starts the history
+        x = ap * sigma[i] + bp * tau[i]
+        if x != prev:
+            ns, D, C, U = _push(st, rg, ns, prev, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+            d = 1 if x > prev else -1
+        prev = x
+        i += 1
+    buf = np.empty(_BLOCK)
+    dprev = float(d)
+    while i < n:
+        if cap - ns < _BLOCK:
+            break                       # at most one push per sample: keep room for a block
+        stop = min(i + _BLOCK, n)
+        m = 0
+        for j in range(i, stop):
+            x = ap * sigma[j] + bp * tau[j]
+            sgn = (x > prev) * 1.0 - (x < prev) * 1.0
+            buf[m] = prev
+            m += sgn * dprev < 0.0      # the run turned: prev was a reversal
+            dprev = sgn if sgn != 0.0 else dprev
+            prev = x
+        for j in range(m):
+            ns, D, C, U = _push(st, rg, ns, buf[j], D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+        i = stop
+    if dprev > 0.0:
+        d = 1
+    elif dprev < 0.0:
+        d = -1
+    nstack[p] = ns
+    pending[p] = prev
+    direction[p] = d
+    damage[p] = D
+    cycles[p] = C
+    util[p] = U
+    pos[p] = i
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _feed_parallel(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
+                   fresh, sigma_W, M, R_m, k, N_D, haigh, miner):
+    """All planes over a chunk, one thread per plane (planes are independent)."""
+    floor = lowest_endurance_amplitude(sigma_W, M, haigh)
+    for p in prange(a.shape[0]):
+        _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
+                    fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+
+
+@njit(cache=True, error_model="numpy")
+def _feed_serial(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
+                 fresh, sigma_W, M, R_m, k, N_D, haigh, miner):
+    """All planes over a small chunk in this thread (a parallel region costs more than it saves)."""
+    floor = lowest_endurance_amplitude(sigma_W, M, haigh)
+    for p in range(a.shape[0]):
+        _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
+                    fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+
+
+@njit(cache=True, error_model="numpy")
+def _finish(stacks, ranges, nstack, pending, direction, damage, cycles, util, sigma_W, M, R_m, k, N_D, haigh,
+            miner):
+    """Per-plane totals with the pending point pushed and the residue counted as half cycles
+    (on copies: the state is unchanged)."""
+    P = nstack.shape[0]
+    floor = lowest_endurance_amplitude(sigma_W, M, haigh)
+    D_out = damage.copy()
+    C_out = cycles.copy()
+    U_out = util.copy()
+    tmp = np.empty(stacks.shape[1] + 1)
+    tmpr = np.empty(stacks.shape[1] + 1)
+    for p in range(P):
+        ns = nstack[p]
+        if direction[p] == 0:
+            continue  # fewer than two distinct values so far: no cycle
+        for j in range(ns):
+            tmp[j] = stacks[p, j]
+            tmpr[j] = ranges[p, j]
+        D = D_out[p]
+        C = C_out[p]
+        U = U_out[p]
+        ns, D, C, U = _push(tmp, tmpr, ns, pending[p], D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+        for j in range(ns - 1):
+            # the residue as half cycles (ASTM E1049-85 rainflow counting, last step)
+            dd, u = _cycle(tmp[j], tmp[j + 1], sigma_W, M, R_m, k, N_D, haigh, miner)
+            D += 0.5 * dd
+            C += 0.5
+            U = max(U, u)
+        D_out[p] = D
+        C_out[p] = C
+        U_out[p] = U
+    return D_out, C_out, U_out
+
+
+def _series(values, what: str) -> np.ndarray:
+    a = np.asarray(values, dtype=np.float64)
+    if a.ndim != 1:
+        raise UserError(f"{what} must be a 1-D series, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        i = int(np.flatnonzero(~np.isfinite(a))[0])
+        raise UserError(f"{what} has a non-finite value ({a[i]}) at sample {i}")
+    return np.ascontiguousarray(a)
+
+
+def _hex(a) -> list[str]:
+    return [float(v).hex() for v in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def _unhex(items, what: str) -> np.ndarray:
+    try:
+        return np.array([float.fromhex(v) for v in items], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UserError(f"accumulator state: {what} is not a list of hex floats") from None
+
+
+class DamageAccumulator:
+    """Algorithm 2 over a stream of (t, sigma, tau) chunks; see the module docstring."""
+
+    def __init__(self, material: Material, *, angles_deg=None, haigh="fkm", miner="original", name="point"):
+        if not isinstance(material, Material):
+            raise UserError(f"material must be a Material, got {type(material).__name__}")
+        self.material = material
+        self.name = str(name)
+        self.haigh = haigh
+        self.miner = miner
+        self._haigh_code = haigh_code(haigh)
+        self._miner_code = miner_code(miner)
+        self.angles_deg = as_angles_deg(angles_deg).copy()
+        self._a, self._b = plane_coefficients(self.angles_deg)
+        P = self.angles_deg.shape[0]
+        self._stacks = np.empty((P, 2 * _BLOCK))
+        self._ranges = np.empty((P, 2 * _BLOCK))
+        self._nstack = np.zeros(P, dtype=np.int64)
+        self._pending = np.zeros(P)
+        self._direction = np.zeros(P, dtype=np.int64)
+        self._damage = np.zeros(P)
+        self._cycles = np.zeros(P)
+        self._util = np.zeros(P)
+        self.n_samples = 0
+        self.t_first_s: float | None = None
+        self.t_last_s: float | None = None
+
+    # -- feeding ------------------------------------------------------------------------------
+    def _params(self):
+        m = self.material
+        return (float(m.sigma_W_pa), float(m.M_sigma), float(m.R_m_pa), float(m.k), float(m.N_D),
+                self._haigh_code, self._miner_code)
+
+    def feed(self, t_s, sigma_pa, tau_pa) -> None:
+        """Add the next chunk: t_s strictly increasing and after every earlier sample [s]; sigma,
+        tau [Pa] at the same samples."""
+        t = _series(t_s, "t")
+        sigma = _series(sigma_pa, "sigma")
+        tau = _series(tau_pa, "tau")
+        if not (t.shape == sigma.shape == tau.shape):
+            raise UserError(f"t, sigma and tau differ in length ({t.size}, {sigma.size}, {tau.size})")
+        n = t.shape[0]
+        if n == 0:
+            return
+        if n > 1:
+            bad = np.flatnonzero(np.diff(t) <= 0.0)
+            if bad.size:
+                i = int(bad[0]) + 1
+                raise UserError(f"time is not increasing at sample {i} (t = {t[i]!r} after {t[i - 1]!r})")
+        if self.t_last_s is not None and not t[0] > self.t_last_s:
+            raise UserError(f"chunk starts at t = {t[0]!r}, not after the previous sample t = {self.t_last_s!r}")
+        pos = np.zeros(self._a.shape[0], dtype=np.int64)
+        fresh = self.n_samples == 0
+        kernel = _feed_parallel if n * self._a.shape[0] >= _PARALLEL_MIN else _feed_serial
+        while True:
+            kernel(sigma, tau, self._a, self._b, self._stacks, self._ranges, self._nstack, self._pending,
+                   self._direction, self._damage, self._cycles, self._util, pos, fresh, *self._params())
+            if np.all(pos >= n):
+                break
+            self._grow()
+            fresh = False
+        if self.t_first_s is None:
+            self.t_first_s = float(t[0])
+        self.t_last_s = float(t[-1])
+        self.n_samples += n
+
+    def _grow(self) -> None:
+        P, cap = self._stacks.shape
+        for attr in ("_stacks", "_ranges"):
+            bigger = np.empty((P, 2 * cap))
+            bigger[:, :cap] = getattr(self, attr)
+            setattr(self, attr, bigger)
+
+    # -- results ------------------------------------------------------------------------------
+    @property
+    def t_task_s(self) -> float:
+        """Time span of everything fed: last t - first t."""
+        return 0.0 if self.t_first_s is None else self.t_last_s - self.t_first_s
+
+    @property
+    def residue_length(self) -> int:
+        """Longest rainflow residue over the planes (what the memory grows with)."""
+        return int(self._nstack.max(initial=0)) + 1
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes held by the per-plane state arrays (grows only with the residue)."""
+        arrays = (self._stacks, self._ranges, self._nstack, self._pending, self._direction, self._damage,
+                  self._cycles, self._util)
+        return int(sum(a.nbytes for a in arrays))
+
+    def result(self) -> PointLifetime:
+        """Damage per plane with the residue counted as half cycles, D_max, critical angle and
+        t_life = t_task / D_max; the state is unchanged (more chunks may follow)."""
+        D, C, U = _finish(self._stacks, self._ranges, self._nstack, self._pending, self._direction, self._damage,
+                          self._cycles, self._util, *self._params())
+        return summarise(self.name, self.angles_deg, D, C, U, self.t_task_s, material=self.material.name,
+                         haigh=self.haigh, miner=self.miner)
+
+    # -- persistence --------------------------------------------------------------------------
+    def to_state(self) -> dict:
+        """JSON-serialisable state; floats as hex strings so they restore bit for bit (inf too)."""
+        P = self._nstack.shape[0]
+        return {
+            "version": STATE_VERSION,
+            "name": self.name,
+            "material": {k: (v if k in ("name", "source") else float(v).hex())
+                         for k, v in self.material.to_dict().items()},
+            "haigh": self.haigh,
+            "miner": self.miner,
+            "angles_deg": _hex(self.angles_deg),
+            "n_samples": int(self.n_samples),
+            "t_first_s": None if self.t_first_s is None else self.t_first_s.hex(),
+            "t_last_s": None if self.t_last_s is None else self.t_last_s.hex(),
+            "stacks": [_hex(self._stacks[p, : self._nstack[p]]) for p in range(P)],
+            "pending": _hex(self._pending),
+            "direction": [int(v) for v in self._direction],
+            "damage": _hex(self._damage),
+            "cycles": _hex(self._cycles),
+            "utilisation": _hex(self._util),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> "DamageAccumulator":
+        """Restore an accumulator saved by to_state(); UserError naming what is malformed."""
+        if not isinstance(state, dict):
+            raise UserError("accumulator state must be a JSON object")
+        if state.get("version") != STATE_VERSION:
+            raise UserError(f"accumulator state version {state.get('version')!r} is not {STATE_VERSION}")
+        try:
+            mat = dict(state["material"])
+            for key, value in mat.items():
+                if key not in ("name", "source"):
+                    mat[key] = float.fromhex(value)
+            material = Material.from_dict(mat)
+            haigh, miner = state["haigh"], state["miner"]
+            if haigh not in HAIGH_METHODS or miner not in MINER_VARIANTS:
+                raise UserError(f"accumulator state: unknown haigh {haigh!r} or miner {miner!r}")
+            acc = cls(material, angles_deg=_unhex(state["angles_deg"], "angles_deg"), haigh=haigh,
+                      miner=miner, name=state["name"])
+            P = acc.angles_deg.shape[0]
+            stacks = [_unhex(s, "stacks") for s in state["stacks"]]
+            arrays = {key: _unhex(state[key], key) for key in ("pending", "damage", "cycles", "utilisation")}
+            direction = np.array([int(v) for v in state["direction"]], dtype=np.int64)
+            if len(stacks) != P or direction.shape[0] != P or any(v.shape[0] != P for v in arrays.values()):
+                raise UserError(f"accumulator state: per-plane lists do not all have {P} entries")
+            if np.any(np.abs(direction) > 1):
+                raise UserError("accumulator state: direction entries must be -1, 0 or 1")
+            cap = 2 * _BLOCK + max((s.shape[0] for s in stacks), default=0)
+            acc._stacks = np.empty((P, cap))
+            acc._ranges = np.empty((P, cap))
+            for p, s in enumerate(stacks):
+                acc._stacks[p, : s.shape[0]] = s
+                acc._ranges[p, 1 : s.shape[0]] = np.abs(np.diff(s))   # the same |difference| as pushed
+                acc._nstack[p] = s.shape[0]
+            acc._pending, acc._damage, acc._cycles, acc._util = (
+                arrays["pending"], arrays["damage"], arrays["cycles"], arrays["utilisation"])
+            acc._direction = direction
+            acc.n_samples = int(state["n_samples"])
+            acc.t_first_s = None if state["t_first_s"] is None else float.fromhex(state["t_first_s"])
+            acc.t_last_s = None if state["t_last_s"] is None else float.fromhex(state["t_last_s"])
+        except KeyError as exc:
+            raise UserError(f"accumulator state lacks key {exc.args[0]!r}") from None
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise UserError(f"accumulator state is malformed: {exc}") from None
+        return acc
+

@@ -1,0 +1,172 @@
+"""MCAP replay: real MCAP files written with mcap_ros2 and the full rosbag2-style message definition."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap_ros2.writer import Writer
+
+from flexrobot_fatigue import topics
+from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.replay import STRESS_TYPE, read_stress_series
+
+SHARE = Path(sys.prefix) / "share"
+_DEPENDENCIES = (("std_msgs", "Header"), ("builtin_interfaces", "Time"),
+                 ("trajectory_msgs", "JointTrajectoryPoint"), ("builtin_interfaces", "Duration"))
+
+
+def _msg(pkg: str, name: str) -> str:
+    return (SHARE / pkg / "msg" / f"{name}.msg").read_text()
+
+
+def joint_trajectory_definition() -> str:
+    """rosbag2's concatenated ros2msg text: the main definition, then per dependency a line of 80 '=',
+    'MSG: pkg/Type' and its definition."""
+    parts = [_msg("trajectory_msgs", "JointTrajectory")]
+    for pkg, name in _DEPENDENCIES:
+        parts.append("=" * 80 + f"\nMSG: {pkg}/{name}\n" + _msg(pkg, name))
+    return "\n".join(parts)
+
+
+def _time(ns: int) -> dict:
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+def write_stress_mcap(path, t_ns, sigma_pa, tau_pa, point_names, materials=None, batch=50,
+                      extra_topic=False, chunk_size=4096, irregular=False):
+    """Write a stress stream as the contract says: one JointTrajectory per batch of samples,
+    header.stamp = first sample, time_from_start = offsets, positions = <point>.sigma, <point>.tau."""
+    sigma_pa = np.asarray(sigma_pa, dtype=float).reshape(len(t_ns), -1)
+    tau_pa = np.asarray(tau_pa, dtype=float).reshape(len(t_ns), -1)
+    names = topics.stress_channels(point_names)
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=chunk_size)
+        schema = w.register_msgdef(STRESS_TYPE, joint_trajectory_definition())
+        if extra_topic:
+            header_schema = w.register_msgdef("std_msgs/msg/Header", _msg("std_msgs", "Header") + "\n" + "=" * 80
+                                              + "\nMSG: builtin_interfaces/Time\n" + _msg("builtin_interfaces", "Time"))
+        for start in range(0, len(t_ns), batch):
+            stamp = int(t_ns[start])
+            points = []
+            for i in range(start, min(start + batch, len(t_ns))):
+                row = []
+                for j in range(len(point_names)):
+                    row += [float(sigma_pa[i, j]), float(tau_pa[i, j])]
+                vel = [0.0] * len(row) if irregular and i == start else []   # points of unequal layout
+                points.append({"positions": row, "velocities": vel, "accelerations": [], "effort": [],
+                               "time_from_start": _time(int(t_ns[i]) - stamp)})
+            msg = {"header": {"stamp": _time(stamp), "frame_id": ""}, "joint_names": names, "points": points}
+            w.write_message(topics.STRESS, schema, msg, log_time=stamp, publish_time=stamp)
+            if extra_topic:
+                w.write_message(topics.TASK_CYCLE, header_schema, {"stamp": _time(stamp), "frame_id": "0"},
+                                log_time=stamp)
+        if materials:
+            w.add_metadata(topics.META_POINTS, dict(materials))
+        w.finish()
+
+
+def _series(n=1200, p=2, seed=0):
+    rng = np.random.default_rng(seed)
+    t_ns = np.arange(n, dtype=np.int64) * 1_000_000 + 5_000_000_000      # 1 kHz from t = 5 s
+    sigma = np.cumsum(rng.standard_normal((n, p)), axis=0) * 5e6
+    tau = np.cumsum(rng.standard_normal((n, p)), axis=0) * 3e6
+    return t_ns, sigma, tau
+
+
+def test_round_trip_of_all_points_and_materials(tmp_path):
+    t_ns, sigma, tau = _series()
+    path = tmp_path / "run.mcap"
+    write_stress_mcap(path, t_ns, sigma, tau, ["link1.root.c1", "link2.root.c3"],
+                      materials={"link1.root.c1": "S355", "link2.root.c3": "EN AW-6082 T6"}, extra_topic=True)
+    s = read_stress_series(path)
+    assert s.point_names == ["link1.root.c1", "link2.root.c3"]
+    assert s.point_materials == {"link1.root.c1": "S355", "link2.root.c3": "EN AW-6082 T6"}
+    assert s.sigma_pa.shape == (1200, 2) and s.tau_pa.shape == (1200, 2)
+    np.testing.assert_array_equal(s.sigma_pa, sigma)   # positions are float64: exact
+    np.testing.assert_array_equal(s.tau_pa, tau)
+    np.testing.assert_array_equal(s.t_s, t_ns * 1e-9)  # stamp + time_from_start in exact ns
+    assert s.messages_read == 24 and not s.truncated
+
+
+def test_irregular_messages_take_the_generic_decoder(tmp_path):
+    t_ns, sigma, tau = _series(n=230, p=1, seed=4)
+    path = tmp_path / "irregular.mcap"
+    write_stress_mcap(path, t_ns, sigma, tau, ["pt"], batch=40, irregular=True)
+    s = read_stress_series(path)
+    np.testing.assert_array_equal(s.sigma_pa[:, 0], sigma[:, 0])
+    np.testing.assert_array_equal(s.tau_pa[:, 0], tau[:, 0])
+    np.testing.assert_array_equal(s.t_s, t_ns * 1e-9)
+
+
+def test_truncated_file_is_an_error_unless_allowed(tmp_path):
+    t_ns, sigma, tau = _series(n=3000, p=1)
+    full = tmp_path / "full.mcap"
+    write_stress_mcap(full, t_ns, sigma, tau, ["p"], batch=20, chunk_size=2048)
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(UserError, match=r"truncated \(or damaged\): \d+ stress messages .*--allow-truncated"):
+        read_stress_series(cut)
+    s = read_stress_series(cut, allow_truncated=True)
+    assert s.truncated
+    assert 0 < s.messages_read < 150                      # 3000 samples / 20 per message
+    n = s.t_s.size
+    assert n == 20 * s.messages_read                       # whole messages only
+    np.testing.assert_array_equal(s.sigma_pa[:, 0], sigma[:n, 0])   # the intact part is the start
+    assert s.duration_s == pytest.approx((n - 1) * 1e-3)
+
+
+def test_foreign_mcap_names_the_missing_topic(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
+        w.write_message("/chatter", schema, {"data": "hello"}, log_time=1)
+        w.finish()
+    with pytest.raises(UserError, match=r"no /flexrobot/stress topic.*/chatter"):
+        read_stress_series(path)
+
+
+def test_stress_topic_of_another_type_is_rejected(tmp_path):
+    path = tmp_path / "wrongtype.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
+        w.write_message(topics.STRESS, schema, {"data": "x"}, log_time=1)
+        w.finish()
+    with pytest.raises(UserError, match="std_msgs/msg/String"):
+        read_stress_series(path)
+
+
+def test_empty_and_non_mcap_files(tmp_path):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(UserError, match="is empty"):
+        read_stress_series(empty)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"t,sigma,tau\n0,1,2\n")
+    with pytest.raises(UserError, match="not an MCAP file"):
+        read_stress_series(junk)
+    with pytest.raises(UserError, match="not found"):
+        read_stress_series(tmp_path / "missing.mcap")
+
+
+def test_stress_topic_without_messages(tmp_path):
+    path = tmp_path / "nomsg.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.register_msgdef(STRESS_TYPE, joint_trajectory_definition())
+        w._writer.register_channel(topic=topics.STRESS, message_encoding="cdr", schema_id=1)
+        w.finish()
+    with pytest.raises(UserError, match="has no messages"):
+        read_stress_series(path)
+
+
+def test_non_finite_stress_names_channel(tmp_path):
+    t_ns, sigma, tau = _series(n=100, p=1)
+    tau[40, 0] = np.nan
+    path = tmp_path / "nan.mcap"
+    write_stress_mcap(path, t_ns, sigma, tau, ["pt"])
+    with pytest.raises(UserError, match=r"'pt.tau' is nan"):
+        read_stress_series(path)
