@@ -32,6 +32,13 @@ demo: setup
 	rm -rf out/study
 	$(BIN)/flexrobot study -o out/study
 
+# A headless screenshot of the default run's recording (needs Debian's mesa-vulkan-drivers).
+review-shot: setup
+	@dpkg -s mesa-vulkan-drivers >/dev/null 2>&1 || { apt-get update && apt-get install -y mesa-vulkan-drivers; }
+	mkdir -p out
+	$(BIN)/flexrobot simulate -o out/run.mcap
+	$(BIN)/flexrobot review out/run.mcap -o out/review.rrd --screenshot out/review.png
+
 bench: setup
 	for b in benchmarks/*_bench.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 

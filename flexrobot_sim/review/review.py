@@ -1,0 +1,157 @@
+"""`flexrobot review` without the argument parsing: a run MCAP or a study directory -> recordings."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from flexrobot_fatigue.errors import UserError
+
+from . import sinks
+from .blueprint import RUN_APP, run_blueprint
+from .reader import read_run
+from .run_view import RunSummary, log_run, run_fatigue
+
+
+@dataclass
+class ReviewOptions:
+    """What to show and how (the CLI options)."""
+
+    exaggeration: float | None = None       # None: chosen so the deformation is visible
+    frame_rate_hz: float = 50.0             # 3D frames per second of sim time
+    fatigue: bool = True
+    haigh: str | None = None                # None: the study's setting, else "fkm"
+    miner: str | None = None                # None: the study's setting, else "original"
+    angles_deg: object = None               # None: 0..179 deg in 1 deg steps
+    material: str | None = None             # override the run's point materials
+    runs: str = "all"                       # study: which runs to include (all | candidates | none)
+    no_fatigue_reason: str = "not requested"
+    figures_dir: Path | None = None         # also write static figures (figures.py) here
+
+
+@dataclass
+class ReviewResult:
+    output: Path | None
+    kind: str                               # "run" or "study"
+    recordings: dict[str, RunSummary | dict] = field(default_factory=dict)   # name -> summary
+    study: dict | None = None               # study: counts (configurations, candidates, chosen, runs)
+    figures: list[Path] = field(default_factory=list)
+
+
+def is_study_dir(path: Path) -> bool:
+    return path.is_dir() and (path / "results.csv").is_file()
+
+
+def review(input_path, output=None, *, spawn: bool = False, connect: str | None = None,
+           options: ReviewOptions | None = None) -> ReviewResult:
+    """Record a run (.mcap) or a study (DIR with results.csv) to `output` and/or a viewer."""
+    options = options or ReviewOptions()
+    src = Path(input_path)
+    if not src.exists():
+        raise UserError(f"review input {str(src)!r} does not exist")
+    url = sinks.spawn_viewer() if spawn else (sinks.grpc_url(connect) if connect is not None else None)
+    out = Path(output) if output is not None else None
+    if out is not None:
+        if out.suffix != ".rrd":
+            raise UserError(f"-o {str(out)!r}: the recording file must end in .rrd")
+        if not out.parent.exists():
+            raise UserError(f"-o {str(out)!r}: directory {str(out.parent)!r} does not exist")
+    if out is None and url is None:
+        raise UserError("give -o FILE.rrd, --spawn or --connect ADDR")
+    if options.figures_dir is not None:
+        fdir = Path(options.figures_dir)
+        if fdir.exists() and not fdir.is_dir():
+            raise UserError(f"--figures {str(fdir)!r} is a file, not a directory")
+    if is_study_dir(src):
+        from .study_view import review_study
+
+        return review_study(src, out, url, options)
+    if src.is_dir():
+        raise UserError(f"{str(src)!r} is a directory without results.csv: not a study directory")
+    return review_run(src, out, url, options)
+
+
+def review_run(src: Path, out: Path | None, url: str | None, options: ReviewOptions) -> ReviewResult:
+    run = read_run(src)
+    fat = run_fatigue_with(run, options) if options.fatigue else None
+    # with no damage anywhere, the utilisation per plane is what tells the planes apart
+    tab = "utilisation" if fat is not None and fat.critical.damage == 0.0 else "damage"
+    tmp = out.with_name(f".{out.name}.part") if out is not None else None
+    rec = sinks.new_recording(RUN_APP, src.stem)
+    sinks.attach(rec, path=tmp, url=url, blueprint=run_blueprint(fatigue_tab=tab))
+    try:
+        summary = log_run_with(rec, run, options, fatigue=fat if fat is not None else options.fatigue)
+    finally:
+        sinks.finish(rec)
+    if tmp is not None:
+        tmp.replace(out)
+    result = ReviewResult(out, "run", {src.stem: summary})
+    if options.figures_dir is not None:
+        from .figures import run_figures
+
+        result.figures += run_figures(run, fat, options.figures_dir, src.stem).values()
+    return result
+
+
+def run_fatigue_with(run, options: ReviewOptions):
+    """run_fatigue with the options' settings (None without stresses)."""
+    return run_fatigue(run, haigh=options.haigh or "fkm", miner=options.miner or "original",
+                       angles_deg=options.angles_deg, material=options.material)
+
+
+def log_run_with(rec, run, options: ReviewOptions, fatigue=None) -> RunSummary:
+    return log_run(rec, run, exaggeration=options.exaggeration, frame_rate_hz=options.frame_rate_hz,
+                   fatigue=options.fatigue if fatigue is None else fatigue, haigh=options.haigh or "fkm",
+                   miner=options.miner or "original",
+                   angles_deg=options.angles_deg, material=options.material,
+                   no_fatigue_reason=options.no_fatigue_reason)
+
+
+def record_many(out: Path | None, url: str | None, items) -> None:
+    """Log several recordings (items: (app_id, name, blueprint, fn(rec))) to one .rrd and/or a viewer.
+
+    Recording ids share a random prefix and then sort in item order (the viewer lists them so)."""
+    workdir = Path(tempfile.mkdtemp(prefix=".review-", dir=out.parent)) if out is not None else None
+    token = uuid.uuid4().hex[:12]
+    try:
+        parts = []
+        for i, (app, name, blueprint, fn) in enumerate(items):
+            part = workdir / f"{i:04d}.rrd" if workdir is not None else None
+            rec = sinks.new_recording(app, name, recording_id=f"{token}-{i:04d}-{name}")
+            sinks.attach(rec, path=part, url=url, blueprint=blueprint)
+            try:
+                fn(rec)
+            finally:
+                sinks.finish(rec)
+            if part is not None:
+                parts.append(part)
+        if out is not None:
+            sinks.merge_rrd(parts, out)
+    finally:
+        if workdir is not None:
+            shutil.rmtree(workdir, ignore_errors=True)
+
+
+def describe(result: ReviewResult) -> str:
+    """One human line per recording (for the CLI)."""
+    lines = []
+    if result.study is not None:
+        lines.append("  study: " + ", ".join(f"{k} {v}" for k, v in result.study.items()))
+    for name, s in result.recordings.items():
+        if isinstance(s, RunSummary):
+            parts = [f"{s.n_samples} samples", f"{s.n_frames} 3D frames"]
+            if math.isfinite(s.exaggeration):
+                parts.append(f"deformation x{s.exaggeration:g}")
+            if s.lifetime_s is not None:
+                life = "infinite" if math.isinf(s.lifetime_s) else f"{s.lifetime_s / 3600:.4g} h"
+                parts.append(f"lifetime {life} at {s.critical_point}")
+            lines.append(f"  {name}: " + ", ".join(parts))
+            lines += [f"    note: {n}" for n in s.notes]
+        elif result.study is None:
+            lines.append(f"  {name}: " + ", ".join(f"{k} {v}" for k, v in s.items()))
+    return "\n".join(lines)
+
