@@ -21,6 +21,9 @@ TASK_CYCLE = "/flexrobot/task_cycle"              # std_msgs/Header: stamp = end
 DIAGNOSTICS = "/diagnostics"                      # diagnostic_msgs/DiagnosticArray
 FATIGUE = "/flexrobot/fatigue"                    # JointTrajectory, one point: <point>.damage, ...
 LIFETIME = "/flexrobot/lifetime"                  # JointTrajectory, one point: LIFETIME_CHANNELS
+RUN_INFO = "/flexrobot/run_info"                  # std_msgs/String, transient local: JSON {META_RUN: {...},
+#   META_POINTS: {point: material}, "stress_points": [...], "final": bool}; sent at the start (without
+#   t_task_s, J_osc_m) and again at the end of a finite run; the recorder turns it into the metadata records
 
 EE_CHANNELS = (
     "desired.x", "desired.y", "desired.z",

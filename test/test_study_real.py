@@ -155,15 +155,15 @@ def test_default_study_all_36_evaluated_and_numbered(default_study):
 
 
 def test_default_mass_criterion_is_closed_form(default_study):
+    """m(p) = tube masses rho L (a^2 - (a - 2t)^2) + the housings carried by the links (README)."""
     out, rows, _ = default_study
-    s355 = get_material("S355")
     robot = load_robot()
-    housings = sum(j.housing.mass_kg for j in robot.joints)
-    lengths = [lk.length_m for lk in robot.links]
+    carried = sum(j.housing.mass_kg for j in robot.joints[robot.links[0].joint + 1:])
+    links = [(lk.length_m, lk.material.density_kg_m3) for lk in robot.links]
     a = 0.035
 
     def mass(t1, t2):
-        return housings + s355.density_kg_m3 * sum(L * (a ** 2 - (a - 2 * t) ** 2) for L, t in zip(lengths, (t1, t2), strict=True))
+        return carried + sum(rho * L * (a ** 2 - (a - 2 * t) ** 2) for (L, rho), t in zip(links, (t1, t2), strict=True))
 
     m0 = mass(0.004, 0.004)
     for r in rows:

@@ -1,0 +1,263 @@
+"""ROS graph throughput on real FastDDS, every node in its own process.
+
+Prints, in one run:
+  1. sim_node real-time factor (RTF = sim s / wall s, as fast as possible, no subscribers) against
+     its peer, the bare library simulation (simulate.stream in-process, no ROS);
+  2. end-to-end stress throughput sim_node -> recorder_node + fatigue_node with nothing lost
+     (stress samples/s; one sample = sigma and tau of every critical point), checked by the
+     recorder's loss report and the sample count the fatigue node analysed;
+  3. the same chain fed by player_node at rate 0 (the transport and the consumers without the
+     simulation), for two batch sizes: stress samples/s, against the 20,000 samples/s target;
+  4. encoding a stress batch: flexrobot's CDR encoder against rclpy typed messages + serialize.
+
+Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N]
+"""
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from flexrobot_fatigue import cdr, topics  # noqa: E402
+from flexrobot_fatigue.nodes.common import stream_qos  # noqa: E402
+
+MODULES = {
+    "sim_node": "flexrobot_sim.nodes.sim_node",
+    "recorder_node": "flexrobot_sim.nodes.recorder_node",
+    "player_node": "flexrobot_sim.nodes.player_node",
+    "fatigue_node": "flexrobot_fatigue.nodes.fatigue_node",
+}
+
+
+def env_for(domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def start(name, params, env, work):
+    pf = work / f"{name}.yaml"
+    pf.write_text(yaml.safe_dump({name: {"ros__parameters": params}}))
+    log = open(work / f"{name}.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", MODULES[name], "--ros-args", "--params-file", str(pf)],
+                            env=env, stdout=log, stderr=subprocess.STDOUT, cwd=work)
+    proc.log_path = work / f"{name}.log"
+    return proc
+
+
+def log_time(proc, pattern):
+    """Wall time (s) of the first log line matching pattern (rcutils stamps lines with wall time)."""
+    for line in proc.log_path.read_text().splitlines():
+        if re.search(pattern, line):
+            return float(re.search(r"\[(\d+\.\d+)\]", line).group(1))
+    raise RuntimeError(f"{pattern!r} not in {proc.log_path}")
+
+
+class Probe:
+    """In-process node waiting for the fatigue node's result on all n samples."""
+
+    def __init__(self, env):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from trajectory_msgs.msg import JointTrajectory
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+        self.node = rclpy.create_node("bench_probe", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.done_at = None
+        self.want_t = None
+        self.node.create_subscription(JointTrajectory, topics.FATIGUE, self._on, stream_qos(), raw=True)
+
+    def _on(self, data):
+        msg = cdr.decode_trajectory(data)
+        t_task = [v for n, v in zip(msg.joint_names, msg.positions[0], strict=True) if n.endswith(".t_task_s")]
+        if self.want_t is not None and self.done_at is None and t_task and t_task[0] >= self.want_t - 1e-9:
+            self.done_at = time.time()
+
+    def wait(self, proc, timeout=600):
+        deadline = time.monotonic() + timeout
+        while self.done_at is None and time.monotonic() < deadline:
+            self.ex.spin_once(timeout_sec=0.05)
+        return self.done_at
+
+    def close(self):
+        import rclpy
+
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def stop_all(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def loss_report(path):
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    report = json.loads(meta["flexrobot.recorder"]["loss_report"])
+    return sum(r["lost_messages"] + r["missing_samples"] + r["dds_lost"] for r in report.values())
+
+
+def bench_library_rtf(cycles):
+    from flexrobot_sim.robot import load_robot
+    from flexrobot_sim.simulate import stream
+
+    robot = load_robot()
+    list(stream(robot, chunk_s=0.1, cycles=1))             # compile / warm caches
+    t0 = time.perf_counter()
+    n = sum(c.t_s.size for c in stream(robot, chunk_s=0.1, cycles=cycles))
+    wall = time.perf_counter() - t0
+    return (n - 1) / 1000.0 / wall
+
+
+def bench_sim_node_rtf(cycles, env, work):
+    sim = start("sim_node", {"real_time_factor": 0.0, "cycles": cycles}, env, work)
+    sim.wait(600)
+    m = re.search(r"real-time factor ([\d.]+)\)", sim.log_path.read_text())
+    return float(m.group(1))
+
+
+def bench_chain(source, env, work, *, n_samples, t_last_s, extra):
+    """source -> recorder + fatigue; returns (samples/s, lost)."""
+    probe = Probe(env)
+    probe.want_t = t_last_s
+    out = work / "chain.mcap"
+    rec = start("recorder_node", {"output": str(out)}, env, work)
+    fat = start("fatigue_node", {"miner": "elementary", "publish_rate_hz": 10.0}, env, work)
+    wait = [f"{topics.STRESS}=2", f"{topics.TASK_CYCLE}=2"] + [
+        f"{t}=1" for t in topics.SIM_TOPICS if t not in (topics.STRESS, topics.TASK_CYCLE)]
+    if source == "sim_node":
+        src = start("sim_node", {"real_time_factor": 0.0, "wait_for_subscribers": wait, **extra}, env, work)
+        start_pattern = "simulating"
+    else:
+        src = start("player_node", {"rate": 0.0, "wait_for_subscribers": wait, **extra}, env, work)
+        start_pattern = "playing"
+    try:
+        done = probe.wait(src)
+        src.wait(600)
+        t0 = log_time(src, start_pattern)
+        if done is None:
+            raise RuntimeError(f"no complete fatigue result; logs in {work}")
+    finally:
+        stop_all([src, rec, fat])
+        probe.close()
+    lost = loss_report(out)
+    analysed = int(re.search(r"final \((\d+) samples", fat.log_path.read_text()).group(1))
+    return n_samples / (done - t0), lost + (n_samples - analysed)
+
+
+def tiled_run(tile):
+    """A long run file: one simulated cycle repeated `tile` times (times shifted), as write_run_mcap writes."""
+    from flexrobot_sim.robot import load_robot
+    from flexrobot_sim.simulate import simulate
+
+    res = simulate(load_robot(), cycles=1)
+    n = res.t_s.size - 1                                   # drop the repeated end sample
+    out = SimpleNamespace(**vars(res))
+    for k, v in vars(res).items():
+        if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == res.t_s.size and k != "t_s":
+            setattr(out, k, np.concatenate([v[:n]] * tile))
+    out.t_s = np.arange(n * tile) / 1000.0
+    out.cycle_end_s = [res.t_task_s * (k + 1) for k in range(tile - 1)]
+    out.t_task_s = float(out.t_s[-1])
+    return out
+
+
+def bench_encode():
+    from rclpy.serialization import serialize_message
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    n, c = 50, 16
+    values = np.random.default_rng(0).standard_normal((n, c))
+    names = [f"link{i // 8 + 1}.root.c{i % 4 + 1}.sigma" for i in range(c)]
+    offsets = np.arange(n) * 1_000_000
+    reps = 300
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        cdr.encode_trajectory(10**9, names, offsets, positions=values)
+    ours = (time.perf_counter() - t0) / reps
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        m = JointTrajectory(joint_names=names)
+        m.header.stamp.sec = 1
+        pts = []
+        for i in range(n):
+            p = JointTrajectoryPoint(positions=values[i].tolist())
+            p.time_from_start.nanosec = int(offsets[i])
+            pts.append(p)
+        m.points = pts
+        serialize_message(m)
+    typed = (time.perf_counter() - t0) / reps
+    return ours, typed
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cycles", type=int, default=3, help="task cycles for the sim runs")
+    ap.add_argument("--tile", type=int, default=25, help="cycles in the played file")
+    args = ap.parse_args()
+    base = 1 + os.getpid() % 90
+    work = Path(tempfile.mkdtemp(prefix="ros_bench_"))
+    n_points = 8
+
+    lib = bench_library_rtf(args.cycles)
+    node_rtf = bench_sim_node_rtf(args.cycles, env_for(base), work)
+    print(f"sim RTF ({args.cycles} cycles, as fast as possible): sim_node {node_rtf:.2f}  |  "
+          f"library simulate.stream {lib:.2f}  |  ratio node/library {node_rtf / lib:.2f}")
+
+    from flexrobot_sim.robot import load_robot
+    from flexrobot_sim.simulate import Simulator
+
+    n = Simulator(load_robot(), rate_hz=1000.0, cycles=args.cycles).n_total
+    rate, lost = bench_chain("sim_node", env_for(base + 1), work, n_samples=n, t_last_s=(n - 1) / 1000,
+                             extra={"cycles": args.cycles})
+    print(f"sim_node -> recorder + fatigue_node: {rate:,.0f} stress samples/s "
+          f"({rate * n_points:,.0f} point samples/s), lost {lost}  (bounded by the simulation)")
+
+    from flexrobot_sim.bag import write_run_mcap
+
+    run = tiled_run(args.tile)
+    for batch in (50, 200):
+        path = work / f"tiled_{batch}.mcap"
+        write_run_mcap(path, run, batch_size=batch)
+        m = run.t_s.size
+        rate, lost = bench_chain("player_node", env_for(base + 2 + batch % 7), work, n_samples=m,
+                                 t_last_s=float(run.t_s[-1]), extra={"bag": str(path)})
+        print(f"player_node -> recorder + fatigue_node, batch {batch}: {rate:,.0f} stress samples/s "
+              f"({rate * n_points:,.0f} point samples/s), lost {lost}; target 20,000: x{rate / 20000:.2f}")
+
+    ours, typed = bench_encode()
+    print(f"encode a 50-sample stress batch: flexrobot cdr {ours * 1e6:.0f} us  |  rclpy typed + serialize "
+          f"{typed * 1e6:.0f} us  |  speed-up x{typed / ours:.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,346 @@
+"""What every flexrobot node shares: QoS, clean shutdown on SIGINT/SIGTERM, draining the queues,
+the run-info and stress-message checks. rclpy is imported inside the functions that need it so
+the checks stay testable without ROS."""
+
+import math
+import signal
+import time
+
+import numpy as np
+
+from flexrobot_fatigue import cdr, topics
+
+# Lossless streams: reliable + keep all on both ends; a slow reader then throttles the writer
+# (FastDDS blocks publish()) instead of dropping samples.
+STREAM_DEPTH = 1000
+
+
+def stream_qos():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=STREAM_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def run_info_qos():
+    """RUN_INFO: latched (transient local), the latest description for late joiners."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def run_info_reader_qos():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def output_qos():
+    """Status outputs (fatigue, lifetime, diagnostics): reliable, last 100."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+# FastDDS writers send their periodic heartbeat every 3 s by default, and a subscriber acknowledges
+# the last samples only on a heartbeat: Publisher.wait_for_all_acked at the end of a run then
+# waits ~3 s. A 50 ms period makes that wait short; used unless the user names a profile file.
+_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <publisher profile_name="flexrobot_publisher" is_default_profile="true">
+    <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod></times>
+  </publisher>
+</profiles>
+"""
+_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def use_fastdds_profile() -> None:
+    """Point FastDDS at the flexrobot default profile (see above) when no profile file is set."""
+    import hashlib
+    import os
+    import tempfile
+    from pathlib import Path
+
+    if any(os.environ.get(k) for k in _PROFILE_VARS):
+        return
+    if not os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp").startswith("rmw_fastrtps"):
+        return
+    digest = hashlib.sha256(_FASTDDS_PROFILE.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"flexrobot_fastdds_{digest}.xml"
+    if not path.exists():
+        tmp = path.with_name(f"{path.name}.{os.getpid()}")
+        tmp.write_text(_FASTDDS_PROFILE)
+        os.replace(tmp, path)
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+
+
+def init(args=None):
+    """rclpy.init without rclpy's signal handlers: the nodes own SIGINT/SIGTERM (StopFlag)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    use_fastdds_profile()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def make_executor(node, *, events: bool = True):
+    """The executor a node spins: rclpy's EventsExecutor (C++ event queue, about 2-3x less
+    overhead per message than SingleThreadedExecutor, which rebuilds its wait set on every
+    spin) unless events=False or FLEXROBOT_EXECUTOR=single. The EventsExecutor of rclpy 7.1
+    fails on callbacks that take the message info, so nodes needing it pass events=False."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = None
+    if events and os.environ.get("FLEXROBOT_EXECUTOR", "events") != "single":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            ex = EventsExecutor(context=node.context)
+        except ImportError:
+            ex = None
+    ex = ex or SingleThreadedExecutor(context=node.context)
+    ex.add_node(node)
+    return ex
+
+
+class StopFlag:
+    """Set by SIGINT or SIGTERM; the nodes poll it between spins and then close cleanly."""
+
+    def __init__(self):
+        self.requested = False
+        self.signal_name = ""
+        self.time_ns = 0                   # wall clock (as DDS receive timestamps) of the request
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, _frame):
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt        # a second Ctrl-C: stop draining
+        self.requested = True
+        self.time_ns = time.time_ns()
+        self.signal_name = signal.Signals(signum).name
+
+
+class WorkCounter:
+    """Counts callbacks that did work, so a loop can tell when the queues ran dry."""
+
+    def __init__(self):
+        self.n = 0
+
+    def tick(self) -> None:
+        self.n += 1
+
+
+def spin_until(executor, done, *, timeout_s: float = 0.1) -> None:
+    while not done():
+        executor.spin_once(timeout_sec=timeout_s)
+
+
+def drain(executor, counter: WorkCounter, *, quiet_s: float = 0.5, max_s: float = 10.0) -> None:
+    """Keep executing callbacks until none ran for quiet_s (or max_s passed): what is already
+    queued in the DDS readers gets processed before a node closes."""
+    deadline = time.monotonic() + max_s
+    last_n, last_change = counter.n, time.monotonic()
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=min(0.05, quiet_s))
+        now = time.monotonic()
+        if counter.n != last_n:
+            last_n, last_change = counter.n, now
+        elif now - last_change >= quiet_s:
+            return
+
+
+class StopMarker:
+    """Ends a drain exactly at the stop: a message on a hidden node-local topic, published when
+    the stop is handled, is queued behind every message that had arrived (the EventsExecutor
+    runs events in arrival order), so once its callback ran, all of those were processed and
+    later ones can be left. With another executor (no such order) the drain ends when no
+    callback ran for a while."""
+
+    def __init__(self, node):
+        import os
+
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Empty
+
+        self.fired = False
+        topic = f"/_flexrobot/stop_marker_{os.getpid()}"
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self._msg = Empty()
+        self._pub = node.create_publisher(Empty, topic, qos)
+        self._sub = node.create_subscription(Empty, topic, self._on_fired, qos)
+
+    def _on_fired(self, _msg) -> None:
+        self.fired = True
+
+    def drain(self, executor, counter: WorkCounter, *, max_s: float = 10.0) -> None:
+        deadline = time.monotonic() + max_s
+        while self._pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)          # (matched at start-up, normally)
+        self._pub.publish(self._msg)
+        while not self.fired and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        if type(executor).__name__ != "EventsExecutor":
+            drain(executor, counter, quiet_s=0.3, max_s=3.0)
+
+
+def wait_acked(publishers, timeout_s: float = 2.0) -> None:
+    """Before exiting: let every subscriber acknowledge the last outputs (reliable delivery)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    for pub in publishers:
+        pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+
+
+def param(node, name: str, default, description: str = ""):
+    """Declare a parameter with a default and a description, return its value."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+
+def string_array_param(node, name: str, default: list[str], description: str = "") -> list[str]:
+    """A string-array parameter; an empty default declares the type only (value [] unless set).
+    Empty strings are dropped, so YAML files can write [""] for "none" (rcl cannot type [])."""
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.parameter import Parameter
+
+    desc = ParameterDescriptor(description=description)
+    if default:
+        value = node.declare_parameter(name, [str(v) for v in default], desc).value
+    else:
+        value = node.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc).value
+    return [str(v) for v in (value or []) if str(v) != ""]
+
+
+def parse_wait_spec(entries) -> dict[str, int]:
+    """'topic=count' entries -> {topic: count}; ValueError naming a bad entry."""
+    out = {}
+    for e in entries:
+        topic, sep, count = str(e).rpartition("=")
+        if not sep or not topic or not count.strip().isdigit():
+            raise ValueError(f"bad wait_for_subscribers entry {e!r} (expected '<topic>=<count>')")
+        out[topic.strip()] = int(count)
+    return out
+
+
+def wait_for_subscribers(node, executor, publishers: dict, wanted: dict[str, int], timeout_s: float,
+                         stop: StopFlag) -> bool:
+    """Spin until each wanted topic's publisher has the wanted number of matched subscriptions;
+    False (after a warning) on timeout."""
+    if not wanted:
+        return True
+    unknown = [t for t in wanted if t not in publishers]
+    if unknown:
+        raise ValueError(f"wait_for_subscribers names topics this node does not publish: {unknown}")
+    deadline = time.monotonic() + timeout_s
+    while not stop.requested:
+        missing = {t: (publishers[t].get_subscription_count(), n) for t, n in wanted.items()
+                   if publishers[t].get_subscription_count() < n}
+        if not missing:
+            return True
+        if time.monotonic() > deadline:
+            node.get_logger().warning(f"starting without all subscribers (have, wanted): {missing}")
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return False
+
+
+# --- stress messages -------------------------------------------------------------------------
+
+class StressBatch:
+    """One accepted stress message: points in the accumulator order, t (n,), sigma/tau (n, p)."""
+
+    __slots__ = ("points", "t_ns", "sigma_pa", "tau_pa")
+
+    def __init__(self, points, t_ns, sigma_pa, tau_pa):
+        self.points, self.t_ns, self.sigma_pa, self.tau_pa = points, t_ns, sigma_pa, tau_pa
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.t_ns / 1e9
+
+
+class StressChecker:
+    """Validates STRESS messages (topics.py layout) before they may touch any damage state.
+
+    Rejects, with a reason: undecodable CDR, channel names that are not <point>.sigma/<point>.tau
+    pairs, points other than the known ones, a value count per sample other than the channel
+    count, non-finite values, times not increasing. The first accepted message (or set_points)
+    fixes the point list; later messages may order the channels differently.
+    """
+
+    def __init__(self, points=None):
+        self.points: list[str] | None = list(points) if points else None
+
+    def set_points(self, points) -> None:
+        self.points = list(points)
+
+    def check(self, data, last_t_ns: int | None = None) -> StressBatch:
+        """StressBatch or ValueError naming what is wrong."""
+        try:
+            msg = cdr.decode_trajectory(data)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ValueError(f"undecodable stress message: {exc}") from None
+        names = msg.joint_names
+        points, s_idx, t_idx = topics.split_stress_channels(names)   # ValueError: unknown channel
+        if len(set(names)) != len(names):
+            raise ValueError("stress message repeats a channel name")
+        n = msg.offsets_ns.size
+        if n == 0:
+            raise ValueError("stress message without samples")
+        if msg.positions.shape != (n, len(names)):
+            raise ValueError(f"stress samples carry {msg.positions.shape[1]} values for {len(names)} channels")
+        if not np.all(np.isfinite(msg.positions)):
+            bad = np.argwhere(~np.isfinite(msg.positions))[0]
+            raise ValueError(f"non-finite stress {msg.positions[bad[0], bad[1]]} in channel {names[bad[1]]!r} "
+                             f"at sample {bad[0]}")
+        t_ns = msg.t_ns
+        if n > 1 and np.any(np.diff(t_ns) <= 0):
+            raise ValueError("stress sample times are not increasing within the message")
+        if last_t_ns is not None and t_ns[0] <= last_t_ns:
+            raise ValueError(f"stress message starts at t = {t_ns[0] / 1e9!r} s, not after the last sample "
+                             f"(t = {last_t_ns / 1e9!r} s)")
+        if self.points is None:
+            self.points = points
+        elif set(points) != set(self.points):
+            extra = sorted(set(points) - set(self.points))
+            missing = sorted(set(self.points) - set(points))
+            raise ValueError(f"stress channels do not match the known points (unknown: {extra}, missing: {missing})")
+        order = [points.index(p) for p in self.points]
+        s_cols = [s_idx[i] for i in order]
+        t_cols = [t_idx[i] for i in order]
+        return StressBatch(self.points, t_ns, msg.positions[:, s_cols], msg.positions[:, t_cols])
+
+
+# --- run info ---------------------------------------------------------------------------------
+
+def parse_run_info(text: str) -> dict:
+    """RUN_INFO JSON -> dict (ValueError when it is not a flexrobot run description)."""
+    import json
+
+    try:
+        info = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"run info is not JSON: {exc}") from None
+    if not isinstance(info, dict) or not isinstance(info.get(topics.META_POINTS), dict):
+        raise ValueError("run info lacks the point materials")
+    return info
+
+
+def finite_or_inf(x: float) -> float:
+    return float(x) if math.isfinite(x) else math.inf
+
+
+def level_for(consumed: float, warn: float, error: float) -> int:
+    """diagnostic_msgs/DiagnosticStatus level (0 OK, 1 WARN, 2 ERROR) from a consumed fraction."""
+    if not math.isfinite(consumed) or consumed >= error:
+        return 2
+    return 1 if consumed >= warn else 0

@@ -1,0 +1,333 @@
+"""fatigue_node: the streaming critical-plane analysis (Algorithm 2) of the stress topic.
+
+Subscribes to topics.STRESS (raw, reliable keep-all: nothing is dropped), feeds one
+DamageAccumulator per critical point and publishes per point the damage, critical angle,
+lifetime, analysed duration and cycle count:
+  - topics.FATIGUE, a JointTrajectory with one point, channels <point>.<FATIGUE_SUFFIXES>;
+    header.stamp = sim time of the last sample analysed;
+  - topics.DIAGNOSTICS, a DiagnosticArray with one status per point: OK / WARN / ERROR when the
+    consumed life reaches warn_consumed / error_consumed. Consumed life = the damage D of the
+    analysed history, or, with design_life_s > 0, design_life_s / lifetime_s (the fraction of the
+    fatigue life a design life at this duty would consume).
+Both are published at publish_rate_hz (wall clock, when there is new data) and at the end of
+every task cycle (topics.TASK_CYCLE), once the cycle's last sample has been analysed.
+
+Materials per point come from the run description (topics.RUN_INFO) unless the parameter
+material names one for all; stresses wait for it up to run_info_timeout_s, then the default
+material is used, as `flexrobot fatigue` does for an MCAP without point materials.
+
+With replay_file set, the stresses come from that MCAP (replay.read_stress_series) instead of the
+topic and the same outputs are published (the final result, at publish_rate_hz).
+
+Malformed stress messages (undecodable, unknown channel, wrong value count, NaN or inf, times
+not increasing) are rejected with a warning; the damage state is untouched. A message starting
+at or before the first sample of the run starts a new run (the sim was restarted).
+"""
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from flexrobot_fatigue import cdr, topics
+from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.nodes import common
+
+
+class FatigueAnalysis:
+    """The ROS-free core: materials, accumulators, message checks, outputs."""
+
+    def __init__(self, *, material: str = "", angles_deg=None, haigh: str = "fkm", miner: str = "original",
+                 materials_path: str | None = None):
+        from flexrobot_fatigue.cutting_plane import as_angles_deg
+        from flexrobot_fatigue.haigh import haigh_code
+        from flexrobot_fatigue.material import load_materials
+        from flexrobot_fatigue.woehler import miner_code
+
+        haigh_code(haigh)
+        miner_code(miner)
+        self.angles_deg = None if angles_deg is None or len(angles_deg) == 0 else as_angles_deg(angles_deg)
+        self.haigh, self.miner = haigh, miner
+        self.materials = load_materials(materials_path)
+        if material and material not in self.materials:
+            raise UserError(f"unknown material {material!r} (known: {', '.join(sorted(self.materials))})")
+        self.material = material
+        self.point_materials: dict[str, str] | None = None
+        self.checker = common.StressChecker()
+        self.accs: dict = {}
+        self.run_start_ns: int | None = None
+        self.last_t_ns: int | None = None
+        self.dt_ns = 0
+        self.samples = 0
+        self.messages = 0
+        self.rejected = 0
+        self.runs = 0
+
+    @property
+    def ready(self) -> bool:
+        """Materials known (parameter or run info)."""
+        return bool(self.material) or self.point_materials is not None
+
+    def material_for(self, point: str):
+        from flexrobot_fatigue.material import DEFAULT_MATERIAL
+
+        name = self.material or (self.point_materials or {}).get(point) or DEFAULT_MATERIAL
+        if name not in self.materials:
+            raise UserError(f"unknown material {name!r} for point {point!r} "
+                            f"(known: {', '.join(sorted(self.materials))})")
+        return self.materials[name]
+
+    def _new_run(self, points) -> None:
+        from flexrobot_fatigue.accumulator import DamageAccumulator
+
+        self.accs = {p: DamageAccumulator(self.material_for(p), angles_deg=self.angles_deg, haigh=self.haigh,
+                                          miner=self.miner, name=p) for p in points}
+        self.run_start_ns = None
+        self.last_t_ns = None
+        self.runs += 1
+
+    def feed_message(self, data) -> int:
+        """Check and feed one raw STRESS message; returns samples fed, ValueError if rejected."""
+        try:
+            probe = cdr.decode_trajectory(data)
+        except ValueError as exc:
+            raise ValueError(f"undecodable stress message: {exc}") from None
+        new_run = (self.run_start_ns is not None and probe.offsets_ns.size
+                   and probe.t_ns[0] <= self.run_start_ns)
+        batch = self.checker.check(data, None if new_run else self.last_t_ns)
+        if not self.accs or new_run:
+            self._new_run(batch.points)
+        self.feed(batch.points, batch.t_ns, batch.sigma_pa, batch.tau_pa)
+        return batch.t_ns.size
+
+    def feed(self, points, t_ns, sigma_pa, tau_pa) -> None:
+        """Feed checked samples: t_ns (n,) increasing ints, sigma/tau (n, p) in points order."""
+        t_s = np.asarray(t_ns, dtype=np.int64) * 1e-9       # as replay.read_stress_series computes it
+        for j, p in enumerate(points):
+            self.accs[p].feed(t_s, sigma_pa[:, j], tau_pa[:, j])
+        if self.run_start_ns is None:
+            self.run_start_ns = int(t_ns[0])
+        if len(t_ns) > 1:
+            self.dt_ns = int(t_ns[1] - t_ns[0])
+        self.last_t_ns = int(t_ns[-1])
+        self.samples += len(t_ns)
+        self.messages += 1
+
+    def results(self) -> dict:
+        return {p: acc.result() for p, acc in self.accs.items()}
+
+    @staticmethod
+    def consumed(result, design_life_s: float) -> float:
+        if design_life_s > 0:
+            return design_life_s / result.lifetime_s if result.lifetime_s > 0 else math.inf
+        return float(result.damage)
+
+    def fatigue_bytes(self, results) -> bytes:
+        names, values = [], []
+        for p, r in results.items():
+            names += [f"{p}.{s}" for s in topics.FATIGUE_SUFFIXES]
+            values += [r.damage, math.radians(r.critical_angle_deg), r.lifetime_s, r.t_task_s, r.cycles]
+        return cdr.encode_trajectory(self.last_t_ns or 0, names, [0], positions=np.array([values]))
+
+
+class FatigueNode:
+    def __init__(self, node, executor):
+        self.node, self.executor = node, executor
+        self.log = node.get_logger()
+        p = common.param
+        from rclpy.parameter import Parameter
+
+        material = p(node, "material", "", "material for every point ('' = from the run info)")
+        angles = node.declare_parameter("angles_deg", Parameter.Type.DOUBLE_ARRAY).value
+        haigh = p(node, "haigh", "fkm", "Haigh diagram: fkm or goodman")
+        miner = p(node, "miner", "original", "Miner rule: original, elementary or haibach")
+        materials_path = p(node, "materials_file", "", "materials YAML ('' = the shipped config/materials.yaml)")
+        self.rate_hz = float(p(node, "publish_rate_hz", 1.0,
+                               "publish rate (wall, Hz) when there is new data; 0 = at task-cycle ends only"))
+        self.warn = float(p(node, "warn_consumed", 0.5, "WARN when the consumed life reaches this fraction"))
+        self.error = float(p(node, "error_consumed", 1.0, "ERROR when the consumed life reaches this fraction"))
+        self.design_life_s = float(p(node, "design_life_s", 0.0,
+                                     "> 0: consumed life = design_life_s / lifetime_s instead of the damage"))
+        self.replay_file = p(node, "replay_file", "", "read the stresses from this MCAP instead of the topic")
+        self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
+                                          "wait this long (wall s) for the point materials, then use the default"))
+        self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
+        self.core = FatigueAnalysis(material=material, angles_deg=angles, haigh=haigh, miner=miner,
+                                    materials_path=materials_path or None)
+        self.work = common.WorkCounter()
+        self.waiting: list = []                     # raw stress messages before the materials are known
+        self.waiting_since = None
+        self.cycle_ends: list[tuple[int, str]] = []
+        self.dirty = False
+        self.closing = False
+        self.published = 0
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import Header, String
+        from trajectory_msgs.msg import JointTrajectory
+
+        self.pub_fatigue = node.create_publisher(JointTrajectory, topics.FATIGUE, common.output_qos())
+        self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, common.output_qos())
+        if self.replay_file:
+            self._replay()
+        else:
+            node.create_subscription(JointTrajectory, topics.STRESS, self._on_stress, common.stream_qos(), raw=True)
+            node.create_subscription(Header, topics.TASK_CYCLE, self._on_cycle, common.stream_qos(), raw=True)
+            node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
+        node.create_timer(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _replay(self) -> None:
+        from flexrobot_fatigue.replay import read_stress_series
+
+        series = read_stress_series(self.replay_file)
+        self.core.point_materials = dict(series.point_materials)
+        t_ns = np.rint(series.t_s * 1e9).astype(np.int64)
+        self.core._new_run(series.point_names)
+        t_s = series.t_s
+        for j, p in enumerate(series.point_names):      # the exact times the replay reader computed
+            self.core.accs[p].feed(t_s, series.sigma_pa[:, j], series.tau_pa[:, j])
+        self.core.run_start_ns, self.core.last_t_ns = int(t_ns[0]), int(t_ns[-1])
+        self.core.samples, self.core.messages = t_s.size, series.messages_read
+        self.log.info(f"replayed {series.messages_read} stress messages ({series.duration_s:.3f} s) "
+                      f"from {self.replay_file}")
+        self.dirty = True
+        self.publish()
+
+    def _on_run_info(self, msg) -> None:
+        self.work.tick()
+        try:
+            info = common.parse_run_info(msg.data)
+        except ValueError as exc:
+            self.log.warning(f"ignoring run info: {exc}")
+            return
+        self.core.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
+        if self.core.checker.points is None and info.get("stress_points"):
+            self.core.checker.set_points(info["stress_points"])
+        self._flush_waiting()
+        if info.get("final"):
+            self.publish()
+
+    def _on_stress(self, data) -> None:
+        if self.closing:
+            return
+        self.work.tick()
+        if not self.core.ready:
+            self.waiting.append(data)
+            self.waiting_since = self.waiting_since or time.monotonic()
+            return
+        self._feed(data)
+
+    def _feed(self, data) -> None:
+        try:
+            self.core.feed_message(data)
+        except (ValueError, UserError) as exc:
+            self.core.rejected += 1
+            self.log.warning(f"rejected stress message ({exc}); damage unchanged")
+            return
+        self.dirty = True
+        self._check_cycles()
+
+    def _flush_waiting(self) -> None:
+        waiting, self.waiting, self.waiting_since = self.waiting, [], None
+        for data in waiting:
+            self._feed(data)
+
+    def _on_cycle(self, data) -> None:
+        self.work.tick()
+        try:
+            end_ns, index = cdr.decode_header(data)
+        except (ValueError, UnicodeDecodeError):
+            self.log.warning("ignoring an undecodable task-cycle message")
+            return
+        self.cycle_ends.append((end_ns, index))
+        self._check_cycles()
+
+    def _check_cycles(self) -> None:
+        last = self.core.last_t_ns
+        while self.cycle_ends and last is not None and last >= self.cycle_ends[0][0] - self.core.dt_ns // 2:
+            end_ns, index = self.cycle_ends.pop(0)
+            self.publish()
+            self.log.info(f"task cycle {index} ended at t = {end_ns / 1e9:.3f} s: " + self._summary())
+
+    def _on_timer(self) -> None:
+        if self.waiting and time.monotonic() - self.waiting_since > self.run_info_timeout_s:
+            self.log.warning(f"no run info after {self.run_info_timeout_s:g} s: using the default material")
+            self.core.point_materials = {}
+            self._flush_waiting()
+        if self.rate_hz > 0 and (self.dirty or self.replay_file):
+            self.publish()
+
+    # -- outputs -------------------------------------------------------------------------------
+    def _summary(self) -> str:
+        res = self.core.results()
+        return ", ".join(f"{p}: D = {r.damage:.4g}, life {r.lifetime_s / 3600:.4g} h" for p, r in res.items())
+
+    def publish(self) -> None:
+        if not self.core.accs:
+            return
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        results = self.core.results()
+        self.pub_fatigue.publish(self.core.fatigue_bytes(results))
+        arr = DiagnosticArray()
+        sec, nsec = cdr.split_ns(self.core.last_t_ns or 0)
+        arr.header.stamp.sec, arr.header.stamp.nanosec = sec, nsec
+        for p, r in results.items():
+            consumed = self.core.consumed(r, self.design_life_s)
+            level = common.level_for(consumed, self.warn, self.error)
+            life_h = r.lifetime_s / 3600.0
+            st = DiagnosticStatus(level=bytes([level]), name=f"flexrobot/fatigue/{p}", hardware_id=self.hardware_id)
+            st.message = (f"{['OK', 'WARN', 'ERROR'][level]}: consumed {consumed:.3g}, D = {r.damage:.4g} over "
+                          f"{r.t_task_s:.4g} s, lifetime {life_h:.4g} h")
+            values = {"damage": r.damage, "critical_angle_deg": r.critical_angle_deg, "lifetime_s": r.lifetime_s,
+                      "lifetime_h": life_h, "t_task_s": r.t_task_s, "cycles": r.cycles, "consumed": consumed}
+            st.values = [KeyValue(key=k, value=repr(float(v))) for k, v in values.items()]
+            st.values.append(KeyValue(key="material", value=r.material))
+            arr.status.append(st)
+        self.pub_diag.publish(arr)
+        self.dirty = False
+        self.published += 1
+
+    def finish(self) -> None:
+        if self.waiting:
+            self.core.point_materials = self.core.point_materials or {}
+            self._flush_waiting()
+        if self.core.accs:
+            self.publish()
+            self.log.info(f"final ({self.core.samples} samples, {self.core.rejected} rejected messages): "
+                          + self._summary())
+
+
+def main(args=None):
+    import rclpy
+
+    common.init(args)
+    stop = common.StopFlag()
+    node = rclpy.create_node("fatigue_node")
+    executor = common.make_executor(node)
+    code = 0
+    fat = None
+    try:
+        fat = FatigueNode(node, executor)
+        marker = common.StopMarker(node)
+        common.spin_until(executor, lambda: stop.requested)
+        marker.drain(executor, fat.work)
+        fat.closing = True
+        fat.finish()
+        common.wait_acked([fat.pub_fatigue, fat.pub_diag])
+    except UserError as exc:
+        node.get_logger().error(str(exc))
+        code = 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

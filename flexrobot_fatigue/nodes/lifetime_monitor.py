@@ -1,0 +1,331 @@
+"""lifetime_monitor: the fatigue damage of one robot over its whole service life, across runs
+and restarts.
+
+It feeds every stress sample (topics.STRESS) into one DamageAccumulator per critical point on a
+service-time axis: runs are laid end to end (a run whose sim time starts at or before the first
+sample of the current run is a new run, offset to follow the previous one by one sample period),
+so rainflow cycles that close across runs are counted as in one long history. After every update
+the complete state (accumulators with their rainflow residues via to_state, run bookkeeping) is
+saved durably and atomically (state_file.save_state) to the state_file parameter; an update is
+the stress messages that were already waiting when the previous save finished (one message when
+the monitor keeps up, at most max_update_s of work under load), so a kill -9 loses at most the
+update in flight and the file always holds a consistent state.
+
+Published (after every update and at publish_rate_hz):
+  - topics.LIFETIME, a JointTrajectory with one point, channels topics.LIFETIME_CHANNELS:
+    damage_max = max over the points of the Miner damage D over the service time;
+    service_time_s = the service time analysed; with the fatigue life t_f = service_time_s / D
+    and the usable life L = min(t_f, design_life_s) (t_f alone when design_life_s is 0):
+    consumed_fraction = service_time_s / L = max(D, service_time_s / design_life_s) and
+    remaining_life_s = L - service_time_s (>= 0; inf when D = 0 and no design life).
+  - topics.DIAGNOSTICS, one status: OK / WARN / ERROR at warn_consumed / error_consumed.
+"""
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from flexrobot_fatigue import cdr, topics
+from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.nodes import common
+
+STATE_FORMAT = "flexrobot.lifetime_monitor"
+STATE_VERSION = 1
+
+
+class ServiceLife:
+    """ROS-free core: the service-life accumulators and their persistent state."""
+
+    def __init__(self, *, material: str = "", angles_deg=None, haigh="fkm", miner="original",
+                 materials_path: str | None = None, design_life_s: float = 0.0):
+        from flexrobot_fatigue.material import load_materials
+
+        self.material = material
+        self.angles_deg = None if angles_deg is None or len(angles_deg) == 0 else np.asarray(angles_deg, float)
+        self.haigh, self.miner = haigh, miner
+        self.materials = load_materials(materials_path)
+        if material and material not in self.materials:
+            raise UserError(f"unknown material {material!r} (known: {', '.join(sorted(self.materials))})")
+        self.design_life_s = float(design_life_s)
+        self.point_materials: dict[str, str] | None = None
+        self.checker = common.StressChecker()
+        self.accs: dict = {}
+        self.offset_s = 0.0                # service time = offset_s + sim time of the run
+        self.run_start_ns: int | None = None
+        self.run_last_ns: int | None = None
+        self.dt_s = 0.0
+        self.runs = 0
+        self.messages = 0
+        self.samples = 0
+        self.rejected = 0
+
+    @property
+    def ready(self) -> bool:
+        return bool(self.material) or self.point_materials is not None or bool(self.accs)
+
+    def _material(self, point: str):
+        from flexrobot_fatigue.material import DEFAULT_MATERIAL
+
+        name = self.material or (self.point_materials or {}).get(point) or DEFAULT_MATERIAL
+        if name not in self.materials:
+            raise UserError(f"unknown material {name!r} for point {point!r}")
+        return self.materials[name]
+
+    # -- state ---------------------------------------------------------------------------------
+    def to_state(self) -> dict:
+        return {
+            "format": STATE_FORMAT, "version": STATE_VERSION,
+            "points": list(self.accs),
+            "accumulators": {p: acc.to_state() for p, acc in self.accs.items()},
+            "offset_s": self.offset_s.hex(), "dt_s": self.dt_s.hex(),
+            "run_start_ns": self.run_start_ns, "run_last_ns": self.run_last_ns,
+            "runs": self.runs, "messages": self.messages, "samples": self.samples, "rejected": self.rejected,
+        }
+
+    def restore(self, state: dict) -> None:
+        from flexrobot_fatigue.accumulator import DamageAccumulator
+
+        if state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
+            raise UserError(f"state file is not a {STATE_FORMAT} version {STATE_VERSION} state")
+        try:
+            points = list(state["points"])
+            self.accs = {p: DamageAccumulator.from_state(state["accumulators"][p]) for p in points}
+            self.offset_s = float.fromhex(state["offset_s"])
+            self.dt_s = float.fromhex(state["dt_s"])
+            self.run_start_ns, self.run_last_ns = state["run_start_ns"], state["run_last_ns"]
+            self.runs, self.messages = int(state["runs"]), int(state["messages"])
+            self.samples, self.rejected = int(state["samples"]), int(state["rejected"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise UserError(f"lifetime state is malformed: {exc}") from None
+        if points:
+            self.checker.set_points(points)
+
+    # -- feeding -------------------------------------------------------------------------------
+    def feed_message(self, data) -> int:
+        """Check and feed one raw STRESS message (ValueError when rejected, state untouched)."""
+        from flexrobot_fatigue.accumulator import DamageAccumulator
+
+        try:
+            probe = cdr.decode_trajectory(data)
+        except ValueError as exc:
+            raise ValueError(f"undecodable stress message: {exc}") from None
+        new_run = self.run_start_ns is None or (probe.offsets_ns.size > 0 and probe.t_ns[0] <= self.run_start_ns)
+        batch = self.checker.check(data, None if new_run else self.run_last_ns)
+        if not self.accs:
+            self.accs = {p: DamageAccumulator(self._material(p), angles_deg=self.angles_deg, haigh=self.haigh,
+                                              miner=self.miner, name=p) for p in batch.points}
+        t_run_s = batch.t_ns * 1e-9
+        if len(t_run_s) > 1:
+            dt = float(t_run_s[1] - t_run_s[0])
+        else:
+            dt = self.dt_s
+        if new_run:
+            last = next(iter(self.accs.values())).t_last_s
+            offset = 0.0 if last is None else last + (dt or 1e-3) - float(t_run_s[0])
+        else:
+            offset = self.offset_s
+        t_service = offset + t_run_s
+        for j, p in enumerate(batch.points):
+            self.accs[p].feed(t_service, batch.sigma_pa[:, j], batch.tau_pa[:, j])
+        if new_run:
+            self.offset_s = offset
+            self.run_start_ns = int(batch.t_ns[0])
+            self.runs += 1
+        self.dt_s = dt
+        self.run_last_ns = int(batch.t_ns[-1])
+        self.messages += 1
+        self.samples += batch.t_ns.size
+        return batch.t_ns.size
+
+    # -- outputs -------------------------------------------------------------------------------
+    def status(self) -> dict:
+        results = {p: acc.result() for p, acc in self.accs.items()}
+        if results:
+            critical = max(results, key=lambda p: results[p].damage)
+            damage = float(results[critical].damage)
+            service = float(results[critical].t_task_s)
+        else:
+            critical, damage, service = "", 0.0, 0.0
+        fatigue_life = service / damage if damage > 0 else math.inf
+        usable = min(fatigue_life, self.design_life_s) if self.design_life_s > 0 else fatigue_life
+        consumed = service / usable if usable > 0 else (0.0 if service == 0 else math.inf)
+        if math.isinf(usable):
+            consumed = 0.0
+        remaining = max(0.0, usable - service)
+        return {"consumed_fraction": consumed, "remaining_life_s": remaining, "service_time_s": service,
+                "damage_max": damage, "critical_point": critical, "fatigue_life_s": fatigue_life,
+                "design_life_s": self.design_life_s, "runs": self.runs, "messages": self.messages,
+                "samples": self.samples, "rejected": self.rejected}
+
+    def lifetime_bytes(self, status: dict, stamp_ns: int) -> bytes:
+        values = [status[c] for c in topics.LIFETIME_CHANNELS]
+        return cdr.encode_trajectory(stamp_ns, list(topics.LIFETIME_CHANNELS), [0], positions=np.array([values]))
+
+
+class MonitorNode:
+    def __init__(self, node):
+        from rclpy.parameter import Parameter
+
+        from flexrobot_fatigue import state_file
+
+        self.node = node
+        self.log = node.get_logger()
+        p = common.param
+        self.path = p(node, "state_file", "lifetime_state.json", "where the service-life state is persisted")
+        design = float(p(node, "design_life_s", 20000 * 3600.0, "design service life, s (0 = none)"))
+        material = p(node, "material", "", "material for every point ('' = from the run info)")
+        angles = node.declare_parameter("angles_deg", Parameter.Type.DOUBLE_ARRAY).value
+        haigh = p(node, "haigh", "fkm", "Haigh diagram: fkm or goodman")
+        miner = p(node, "miner", "original", "Miner rule: original, elementary or haibach")
+        materials_path = p(node, "materials_file", "", "materials YAML ('' = the shipped config/materials.yaml)")
+        self.warn = float(p(node, "warn_consumed", 0.8, "WARN when the consumed life fraction reaches this"))
+        self.error = float(p(node, "error_consumed", 1.0, "ERROR when the consumed life fraction reaches this"))
+        self.rate_hz = float(p(node, "publish_rate_hz", 1.0, "republish rate (wall, Hz)"))
+        self.max_update_s = float(p(node, "max_update_s", 0.05, "at most this much work (wall s) per saved update"))
+        self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
+        self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
+                                          "wait this long (wall s) for the point materials, then use the default"))
+        self.life = ServiceLife(material=material, angles_deg=angles, haigh=haigh, miner=miner,
+                                materials_path=materials_path or None, design_life_s=design)
+        self._save = state_file.save_state
+        saved = state_file.load_state(self.path)
+        if saved is not None:
+            self.life.restore(saved)
+            self.log.info(f"resumed from {self.path}: {self.life.runs} run(s), {self.life.samples} samples")
+        self.work = common.WorkCounter()
+        self.waiting: list = []
+        self.waiting_since = None
+        self.dirty = False
+        self.closing = False
+        self.saves = 0
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import String
+        from trajectory_msgs.msg import JointTrajectory
+
+        self.pub_life = node.create_publisher(JointTrajectory, topics.LIFETIME, common.output_qos())
+        self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, common.output_qos())
+        node.create_subscription(JointTrajectory, topics.STRESS, self._on_stress, common.stream_qos(), raw=True)
+        node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
+        node.create_timer(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)
+
+    def _on_timer(self) -> None:
+        if self.waiting and time.monotonic() - self.waiting_since > self.run_info_timeout_s:
+            self.log.warning(f"no run info after {self.run_info_timeout_s:g} s: using the default material")
+            self.life.point_materials = {}
+            self._flush_waiting()
+        if self.rate_hz > 0:
+            self.publish()
+
+    def _flush_waiting(self) -> None:
+        waiting, self.waiting, self.waiting_since = self.waiting, [], None
+        for data in waiting:
+            self._feed(data)
+
+    def _on_run_info(self, msg) -> None:
+        self.work.tick()
+        try:
+            info = common.parse_run_info(msg.data)
+        except ValueError as exc:
+            self.log.warning(f"ignoring run info: {exc}")
+            return
+        self.life.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
+        self._flush_waiting()
+
+    def _on_stress(self, data) -> None:
+        if self.closing:
+            return
+        self.work.tick()
+        if not self.life.ready:
+            self.waiting.append(data)
+            self.waiting_since = self.waiting_since or time.monotonic()
+            return
+        self._feed(data)
+
+    def _feed(self, data) -> None:
+        try:
+            self.life.feed_message(data)
+        except (ValueError, UserError) as exc:
+            self.life.rejected += 1
+            self.log.warning(f"rejected stress message ({exc}); damage unchanged")
+            return
+        self.dirty = True
+
+    def update(self, executor) -> None:
+        """Take what is waiting (bounded by max_update_s), then persist and publish once."""
+        if not self.dirty:
+            return
+        deadline = time.monotonic() + self.max_update_s
+        while time.monotonic() < deadline:
+            before = self.work.n
+            executor.spin_once(timeout_sec=0)
+            if self.work.n == before:
+                break
+        self.persist()
+        self.publish()
+
+    def persist(self) -> None:
+        if self.dirty:
+            self._save(self.path, self.life.to_state())
+            self.saves += 1
+            self.dirty = False
+
+    def publish(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        if not self.life.accs:
+            return
+        st = self.life.status()
+        stamp = self.life.run_last_ns or 0
+        self.pub_life.publish(self.life.lifetime_bytes(st, stamp))
+        arr = DiagnosticArray()
+        arr.header.stamp.sec, arr.header.stamp.nanosec = cdr.split_ns(stamp)
+        level = common.level_for(st["consumed_fraction"], self.warn, self.error)
+        status = DiagnosticStatus(level=bytes([level]), name="flexrobot/lifetime", hardware_id=self.hardware_id)
+        status.message = (f"{['OK', 'WARN', 'ERROR'][level]}: consumed {st['consumed_fraction']:.3g} of the life, "
+                          f"remaining {st['remaining_life_s'] / 3600:.4g} h after {st['service_time_s'] / 3600:.4g} h")
+        status.values = [KeyValue(key=k, value=str(v) if isinstance(v, str) else repr(float(v))) for k, v in st.items()]
+        status.values.append(KeyValue(key="state_file", value=str(self.path)))
+        arr.status.append(status)
+        self.pub_diag.publish(arr)
+
+
+def main(args=None):
+    import rclpy
+
+    common.init(args)
+    stop = common.StopFlag()
+    node = rclpy.create_node("lifetime_monitor")
+    executor = common.make_executor(node)
+    code = 0
+    mon = None
+    try:
+        mon = MonitorNode(node)
+        marker = common.StopMarker(node)
+        while not stop.requested:
+            executor.spin_once(timeout_sec=0.1)
+            mon.update(executor)
+        marker.drain(executor, mon.work)
+        mon.closing = True
+        mon.persist()
+        mon.publish()
+        common.wait_acked([mon.pub_life, mon.pub_diag])
+        st = mon.life.status()
+        node.get_logger().info(f"stopped: damage {st['damage_max']:.4g} at {st['critical_point'] or '-'}, "
+                               f"consumed {st['consumed_fraction']:.4g}, {mon.saves} saves to {mon.path}")
+    except UserError as exc:
+        node.get_logger().error(str(exc))
+        code = 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""`flexrobot simulate` and `flexrobot modes`: the load-case simulation and the linearised modes.
+
+    flexrobot simulate [--robot FILE] [--set KEY=VALUE ...] [-o run.mcap] [--json] [--cycles N]
+    flexrobot modes    [--robot FILE] [--set KEY=VALUE ...] [--pose q1,q2,...] [--json]
+
+Dotted keys use 1-based list entries (links.1 = the first elastic link).  Heavy imports happen in
+run_*, so `flexrobot --help` stays quick.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+from flexrobot_fatigue.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("simulate", help="simulate the representative load case of a robot",
+                              description="Simulate the PD-controlled elastic robot on its representative "
+                              "pick-and-place load case; print the moved mass, J_osc and peak root stresses.")
+    p.add_argument("--robot", metavar="FILE", help="robot YAML (default: the shipped config/robot.yaml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a robot value by dotted key, lists 1-based (e.g. links.1.section.t=0.003)")
+    p.add_argument("-o", "--output", metavar="RUN.mcap", help="write the run as rosbag2-compatible MCAP")
+    p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
+    p.add_argument("--cycles", type=int, default=None, metavar="N",
+                   help="task cycles to simulate (default: trajectory.cycles of the robot file)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="output sample rate (default: simulation.rate_hz)")
+    p.set_defaults(func=run_simulate)
+
+    m = subparsers.add_parser("modes", help="eigenfrequencies of the robot linearised at a pose",
+                              description="Eigenfrequencies (Hz) and mode shapes of the robot linearised "
+                              "about its static equilibrium at a pose, motors held (q_M fixed).")
+    m.add_argument("--robot", metavar="FILE", help="robot YAML (default: the shipped config/robot.yaml)")
+    m.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a robot value by dotted key, lists 1-based")
+    m.add_argument("--pose", metavar="Q1,Q2,...", help="joint angles in rad (default: first waypoint)")
+    m.add_argument("--json", action="store_true", help="print frequencies and mode shapes as JSON")
+    m.add_argument("--count", type=int, default=10, metavar="N", help="modes to print in text mode (default 10)")
+    m.set_defaults(func=run_modes)
+
+
+def _summary(result, wall_s: float) -> dict:
+    peaks = result.peak_stresses_pa()
+    return {
+        "robot": result.robot_yaml.splitlines()[0].partition(":")[2].strip() if result.robot_yaml else "",
+        "mass_kg": result.mass_kg, "J_osc_m": result.J_osc_m, "t_task_s": result.t_task_s,
+        "cycle_end_s": result.cycle_end_s, "samples": int(result.t_s.size),
+        "wall_s": wall_s, "real_time_factor": (result.t_s[-1] / wall_s) if wall_s > 0 else math.inf,
+        "peak_stress_pa": {p: {"sigma": s, "tau": t, "material": result.point_materials.get(p, "")}
+                           for p, (s, t) in peaks.items()},
+    }
+
+
+def run_simulate(args) -> int:
+    from .robot import load_robot
+    from .simulate import simulate
+
+    robot = load_robot(args.robot, args.overrides)
+    if args.cycles is not None and args.cycles < 1:
+        raise UserError(f"--cycles = {args.cycles} must be >= 1")
+    cycles = args.cycles if args.cycles is not None else int(robot.trajectory_spec.get("cycles", 1))
+    rate = args.rate if args.rate is not None else robot.sim.rate_hz
+    if not (rate > 0 and math.isfinite(rate)):
+        raise UserError(f"--rate = {rate} must be a positive number")
+    t0 = time.perf_counter()
+    result = simulate(robot, cycles=cycles, rate_hz=rate)
+    wall = time.perf_counter() - t0
+    if args.output:
+        from .bag import write_run_mcap
+
+        write_run_mcap(args.output, result)
+    s = _summary(result, wall)
+    if args.json:
+        if args.output:
+            s["output"] = args.output
+        json.dump(s, sys.stdout, indent=2, allow_nan=False)
+        print()
+        return 0
+    print(f"robot: {robot.name}   task: {result.t_task_s:.3f} s ({cycles} cycle(s)), "
+          f"{result.t_s.size} samples at {rate:g} Hz, simulated in {wall:.2f} s wall "
+          f"({s['real_time_factor']:.1f}x real time)")
+    print(f"moved mass m(p): {result.mass_kg:.3f} kg")
+    print(f"J_osc (max end-effector error): {result.J_osc_m * 1e3:.3f} mm")
+    print("peak root stresses:")
+    print(f"  {'point':<18} {'|sigma| MPa':>12} {'|tau| MPa':>10}  material")
+    for p, d in s["peak_stress_pa"].items():
+        print(f"  {p:<18} {d['sigma'] / 1e6:>12.2f} {d['tau'] / 1e6:>10.2f}  {d['material']}")
+    if args.output:
+        print(f"wrote {args.output}")
+    return 0
+
+
+def _parse_pose(text: str | None):
+    if text is None:
+        return None
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(f"--pose {text!r} must be comma-separated joint angles in rad") from None
+
+
+def run_modes(args) -> int:
+    from .modes import robot_modes
+    from .robot import load_robot
+
+    robot = load_robot(args.robot, args.overrides)
+    modes = robot_modes(robot, _parse_pose(args.pose))
+    if args.json:
+        json.dump(modes.to_dict(), sys.stdout, indent=1, allow_nan=False)
+        print()
+        return 0
+    pose = ", ".join(f"{x:.4g}" for x in modes.pose_rad)
+    print(f"robot: {robot.name}   pose: [{pose}] rad   motors held, linearised about the static equilibrium")
+    print(f"  {'mode':>4} {'f (Hz)':>10}  dominant coordinate")
+    for i, (f, s) in enumerate(zip(modes.frequencies_hz, modes.shapes, strict=True)):
+        if i >= args.count:
+            break
+        k = int(abs(s).argmax())
+        print(f"  {i + 1:>4} {f:>10.2f}  {modes.coordinate_names[k]}")
+    return 0

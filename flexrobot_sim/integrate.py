@@ -1,0 +1,292 @@
+"""Stiff time integration of M(q) ddq = rhs(q, dq, tau) with PD control in the loop.
+
+Fast path: the generalized-alpha method (Chung & Hulbert 1993) in the form of Arnold & Bruels
+(Multibody Syst. Dyn. 18, 2007), with the dynamic equilibrium enforced at t_{n+1} on the true
+accelerations:
+
+    q+ = q + h v + h^2 (1/2 - beta) a + h^2 beta a+,     v+ = v + h (1 - gamma) a + h gamma a+,
+    (1 - alpha_m) a+ + alpha_m a = (1 - alpha_f) ddq+ + alpha_f ddq,   M(q+) ddq+ = rhs(q+, v+),
+
+second order, unconditionally stable, with numerical dissipation of the unresolved high modes set
+by rho_inf.  Each step is solved by modified Newton on ddq+ with the iteration matrix
+M + gamma' C + beta' K from the constant stiffness/damping (gears, PD gains, K_el, D_el), LU
+factorised once per step.  The whole loop is numba-compiled.
+
+Accurate path: `radau_reference` integrates the same first-order system with scipy's Radau
+(used by the benchmark and tests as the reference).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .control import pd_torque
+from .model import mass_and_rhs
+
+OK, NEWTON_FAILED, NOT_FINITE = 0, 1, 2
+
+
+class IntegrationError(RuntimeError):
+    """The integrator failed; the message names the sim time and the diverging state."""
+
+
+def genalpha_coefficients(rho_inf: float):
+    am = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+    af = rho_inf / (rho_inf + 1.0)
+    gamma = 0.5 - am + af
+    beta = 0.25 * (gamma + 0.5) ** 2
+    return am, af, beta, gamma
+
+
+@njit(cache=True)
+def lu_factor(A, piv):
+    """In-place LU with partial pivoting (Doolittle); returns False when singular."""
+    n = A.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > big:
+                big = abs(A[i, k])
+                p = i
+        piv[k] = p
+        if big == 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                tmp = A[k, j]
+                A[k, j] = A[p, j]
+                A[p, j] = tmp
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, n):
+            A[i, k] *= inv
+            f = A[i, k]
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= f * A[k, j]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(LU, piv, b):
+    n = LU.shape[0]
+    x = b.copy()
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            tmp = x[k]
+            x[k] = x[p]
+            x[p] = tmp
+    for i in range(n):
+        for j in range(i):
+            x[i] -= LU[i, j] * x[j]
+    for i in range(n - 1, -1, -1):
+        for j in range(i + 1, n):
+            x[i] -= LU[i, j] * x[j]
+        x[i] /= LU[i, i]
+    return x
+
+
+@njit(cache=True)
+def control_torque(q, v, qd, dqd, ff, kp, kd, tau_max, nj):
+    return pd_torque(q[:nj], v[:nj], qd, dqd, ff, kp, kd, tau_max)
+
+
+@njit(cache=True)
+def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
+                 presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
+    """Integrate nsteps steps of size h from state (q0, v0, a0 pseudo-acc, acc0 = ddq).
+
+    QD, DQD, DDQD, FF: (nsteps, nj) desired joint motion and feed-forward at t0 + (k+1) h.
+    presc: (nj,) bool, joints driven kinematically (q_M = q_A = q_d).  Stores every out_every-th
+    step.  Returns (Q, V, ACC, TAU, q, v, a, acc, status, k_fail, worst) with status OK,
+    NEWTON_FAILED or NOT_FINITE at step k_fail, worst = index of the largest |state| component.
+    """
+    n = q0.size
+    nj = kp.size
+    nout = nsteps // out_every
+    Q = np.zeros((nout, n))
+    V = np.zeros((nout, n))
+    ACC = np.zeros((nout, n))
+    TAU = np.zeros((nout, nj))
+    q = q0.copy()
+    v = v0.copy()
+    a = a0.copy()
+    acc = acc0.copy()
+    free = np.ones(n, np.bool_)
+    for j in range(nj):
+        if presc[j]:
+            free[j] = False
+            free[nj + j] = False
+    idx = np.nonzero(free)[0]
+    nf = idx.size
+    bp = h * h * beta * (1.0 - af) / (1.0 - am)
+    gp = h * gamma * (1.0 - af) / (1.0 - am)
+    S = np.zeros((nf, nf))
+    piv = np.zeros(nf, np.int64)
+    r = np.zeros(nf)
+    qn = q.copy()
+    vn = v.copy()
+    tau = np.zeros(nj)
+    for k in range(nsteps):
+        qn[:] = q
+        vn[:] = v
+        an = a.copy()
+        accn = acc.copy()
+        # predictor from the carried state only (chunked runs stay identical): the pseudo-
+        # acceleration lags, a_n = ddq(t_n + (alpha_m - alpha_f) h) + O(h^2), which gives the slope
+        if af > am:
+            acc_new = accn + (accn - an) / (af - am)
+        else:
+            acc_new = accn.copy()
+        converged = False
+        for it in range(maxit):
+            anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
+            q = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
+            v = vn + h * (1.0 - gamma) * an + h * gamma * anew
+            for j in range(nj):
+                if presc[j]:
+                    q[j] = QD[k, j]
+                    q[nj + j] = QD[k, j]
+                    v[j] = DQD[k, j]
+                    v[nj + j] = DQD[k, j]
+                    acc_new[j] = DDQD[k, j]
+                    acc_new[nj + j] = DDQD[k, j]
+            tau = control_torque(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, nj)
+            M, rhs = mass_and_rhs(q, v, tau, D)
+            res = M @ acc_new - rhs
+            for i in range(nf):
+                r[i] = -res[idx[i]]
+            if it == 0:
+                for i in range(nf):
+                    for j in range(nf):
+                        S[i, j] = M[idx[i], idx[j]] + gp * Ct[idx[i], idx[j]] + bp * Kt[idx[i], idx[j]]
+                if not lu_factor(S, piv):
+                    return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, 0
+            dx = lu_solve(S, piv, r)
+            big = 0.0
+            for i in range(nf):
+                acc_new[idx[i]] += dx[i]
+                if not math.isfinite(dx[i]):
+                    big = np.inf
+                big = max(big, abs(dx[i]) * bp)
+            if not (big < 1e30):
+                worst = 0
+                for i in range(n):
+                    if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
+                        worst = i
+                return Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, worst
+            if big <= tol:
+                converged = True
+                break
+        if not converged:
+            worst = 0
+            for i in range(n):
+                if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
+                    worst = i
+            return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, worst
+        anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
+        qf = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
+        vf = vn + h * (1.0 - gamma) * an + h * gamma * anew
+        for i in range(nf):
+            q[idx[i]] = qf[idx[i]]
+            v[idx[i]] = vf[idx[i]]
+        a = anew
+        acc = acc_new
+        if (k + 1) % out_every == 0:
+            o = (k + 1) // out_every - 1
+            Q[o] = q
+            V[o] = v
+            ACC[o] = acc
+            TAU[o] = tau
+    return Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0
+
+
+@njit(cache=True)
+def first_order_rhs(y, qd, dqd, ddqd, ff, kp, kd, tau_max, presc, D):
+    """dy/dt of y = (q, dq) with PD control; prescribed joints follow (q_d, dq_d, ddq_d)."""
+    n = y.size // 2
+    nj = kp.size
+    q = y[:n].copy()
+    v = y[n:].copy()
+    for j in range(nj):
+        if presc[j]:
+            q[j] = qd[j]
+            q[nj + j] = qd[j]
+            v[j] = dqd[j]
+            v[nj + j] = dqd[j]
+    tau = pd_torque(q[:nj], v[:nj], qd, dqd, ff, kp, kd, tau_max)
+    M, rhs = mass_and_rhs(q, v, tau, D)
+    if presc.any():
+        free = np.ones(n, np.bool_)
+        acc_p = np.zeros(n)
+        for j in range(nj):
+            if presc[j]:
+                free[j] = False
+                free[nj + j] = False
+                acc_p[j] = ddqd[j]
+                acc_p[nj + j] = ddqd[j]
+        idx = np.nonzero(free)[0]
+        rr = rhs - M @ acc_p
+        Mf = np.empty((idx.size, idx.size))
+        bf = np.empty(idx.size)
+        for i in range(idx.size):
+            bf[i] = rr[idx[i]]
+            for j in range(idx.size):
+                Mf[i, j] = M[idx[i], idx[j]]
+        acc = acc_p.copy()
+        sol = np.linalg.solve(Mf, bf)
+        for i in range(idx.size):
+            acc[idx[i]] = sol[i]
+    else:
+        acc = np.linalg.solve(M, rhs)
+    out = np.empty(2 * n)
+    out[:n] = v
+    out[n:] = acc
+    return out
+
+
+def radau_reference(sim, t_out, *, rtol: float = 1e-8, atol: float | None = None):
+    """Reference solution with scipy's Radau on the same model and control (simulate.Simulator
+    `sim`), from its initial state, sampled at t_out.  Returns (Q, V, nfev, njev)."""
+    from scipy.integrate import solve_ivp
+
+    from .control import feedforward
+
+    D = sim.model.data
+    n = D.n
+    g = sim.gains
+    q, v, _, _ = sim.initial_state()
+    y0 = np.concatenate([q, v])
+
+    def fun(t, y):
+        qd, dqd, ddqd = (x[0] for x in sim.desired(np.array([t])))
+        ff = feedforward(sim.model, g, qd[None, :])[0]
+        return first_order_rhs(y, qd, dqd, ddqd, ff, g.kp, g.kd, g.tau_max, sim.presc, D)
+
+    def jac(t, y):
+        # structured Jacobian: d ddq / d(q, dq) ~ -M^-1 (K_t, C_t) from the constant stiffness and
+        # damping (gears, PD, K_el, D_el); Radau's Newton converges with it, accuracy is unaffected
+        M, _ = mass_and_rhs(y[:n].copy(), y[n:].copy(), np.zeros(D.nj), D)
+        Minv = np.linalg.inv(M)
+        J = np.zeros((2 * n, 2 * n))
+        J[:n, n:] = np.eye(n)
+        J[n:, :n] = -Minv @ sim.Kt
+        J[n:, n:] = -Minv @ sim.Ct
+        for j in np.flatnonzero(sim.presc):
+            for c in (j, D.nj + j):
+                J[:, c] = 0.0
+                J[:, n + c] = 0.0
+                J[c, :] = 0.0
+                J[n + c, :] = 0.0
+        return J
+
+    if atol is None:
+        atol = rtol * 1e-3    # Ritz coordinates are ~1e-3 m: keep their absolute error well below
+    sol = solve_ivp(fun, (float(t_out[0]), float(t_out[-1])), y0, method="Radau", t_eval=t_out,
+                    rtol=rtol, atol=atol, jac=jac)
+    if not sol.success:
+        raise IntegrationError(f"Radau failed: {sol.message}")
+    Y = sol.y.T
+    return Y[:, :n], Y[:, n:], sol.nfev, sol.njev

@@ -1,0 +1,692 @@
+"""Chain kinematics of the elastic robot: every mass element's pose, Jacobians and bias accelerations.
+
+The serial chain (paper section 2, Fig. 3): joint j sits at a fixed offset in the tip frame of the
+body before it (the world frame for j = 0), turned by a fixed rotation, and rotates by q_A[j] about
+its axis; the joint frame carries the rigid housing j (mass, COG, inertia) and, optionally, an
+elastic link clamped at a fixed offset in the joint frame and running along its x axis.  The next
+joint sits at the *deformed* link tip, turned by the tip slice rotation, so the elastic
+displacements enter the kinematics of all following bodies.  The payload is a rigid body in the
+last tip frame.
+
+Mass elements ("bodies"): the housings, the Gauss slices of every link (slice position
+r = (xi - 1/2 q^T H q, v, w) and rotation (theta, -w', v') as Cardan x-y-z angles, eq. (1)), and the
+payload.  For each body the forward pass returns its mass m, world inertia I, position r,
+angular velocity omega, the world Jacobians J_T = dr/dz, J_R = d omega / d dz and the bias
+accelerations a_T = dJ_T/dt dz, a_R = dJ_R/dt dz, all exact for the model's kinematics, so that the
+projection equation  sum J_T^T m (J_T ddz + a_T - g) + J_R^T (I (J_R ddz + a_R) + omega x I omega)
+is the exact Lagrange equation of the kinetic energy 1/2 sum (m v.v + omega.I omega).
+
+z = (q_A, q_e) are the mechanical coordinates (the motor coordinates q_M only couple through the
+gear spring).  The arrays come from model.build_model (a ModelData named tuple).  The hot loops
+write into preallocated arrays (no temporaries), which is what makes one evaluation ~10 us.
+"""
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def _rot_axis(axis, angle):
+    """Rodrigues rotation matrix about the unit vector axis."""
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = axis[0], axis[1], axis[2]
+    C = 1.0 - c
+    R = np.empty((3, 3))
+    R[0, 0] = c + x * x * C
+    R[0, 1] = x * y * C - z * s
+    R[0, 2] = x * z * C + y * s
+    R[1, 0] = y * x * C + z * s
+    R[1, 1] = c + y * y * C
+    R[1, 2] = y * z * C - x * s
+    R[2, 0] = z * x * C - y * s
+    R[2, 1] = z * y * C + x * s
+    R[2, 2] = c + z * z * C
+    return R
+
+
+@njit(cache=True)
+def _cardan_xyz(phi0, phi1, phi2, R, T):
+    """R = Rx(phi0) Ry(phi1) Rz(phi2); T = [u1 u2 u3] with omega_rel = T dphi (root-frame components)."""
+    ca, sa = np.cos(phi0), np.sin(phi0)
+    cb, sb = np.cos(phi1), np.sin(phi1)
+    cc, sc = np.cos(phi2), np.sin(phi2)
+    R[0, 0] = cb * cc
+    R[0, 1] = -cb * sc
+    R[0, 2] = sb
+    R[1, 0] = ca * sc + sa * sb * cc
+    R[1, 1] = ca * cc - sa * sb * sc
+    R[1, 2] = -sa * cb
+    R[2, 0] = sa * sc - ca * sb * cc
+    R[2, 1] = sa * cc + ca * sb * sc
+    R[2, 2] = ca * cb
+    T[0, 0] = 1.0
+    T[1, 0] = 0.0
+    T[2, 0] = 0.0
+    T[0, 1] = 0.0
+    T[1, 1] = ca
+    T[2, 1] = sa
+    T[0, 2] = sb
+    T[1, 2] = -sa * cb
+    T[2, 2] = ca * cb
+
+
+@njit(cache=True)
+def _matvec(A, x, out):
+    for i in range(3):
+        out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+
+
+@njit(cache=True)
+def _matmul3(A, B, out):
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@njit(cache=True)
+def _offset(r, A, w, JT, JR, aT, aR, p, ncol, o_r, o_JT, o_aT):
+    """Point at offset p (frame coordinates) of a rigid frame: position, J_T and bias a_T (may alias)."""
+    d0 = A[0, 0] * p[0] + A[0, 1] * p[1] + A[0, 2] * p[2]
+    d1 = A[1, 0] * p[0] + A[1, 1] * p[1] + A[1, 2] * p[2]
+    d2 = A[2, 0] * p[0] + A[2, 1] * p[1] + A[2, 2] * p[2]
+    for c in range(ncol):
+        j0, j1, j2 = JR[0, c], JR[1, c], JR[2, c]
+        o_JT[0, c] = JT[0, c] + j1 * d2 - j2 * d1
+        o_JT[1, c] = JT[1, c] + j2 * d0 - j0 * d2
+        o_JT[2, c] = JT[2, c] + j0 * d1 - j1 * d0
+    # w x (w x d) and aR x d
+    c0 = w[1] * d2 - w[2] * d1
+    c1 = w[2] * d0 - w[0] * d2
+    c2 = w[0] * d1 - w[1] * d0
+    o_aT[0] = aT[0] + aR[1] * d2 - aR[2] * d1 + w[1] * c2 - w[2] * c1
+    o_aT[1] = aT[1] + aR[2] * d0 - aR[0] * d2 + w[2] * c0 - w[0] * c2
+    o_aT[2] = aT[2] + aR[0] * d1 - aR[1] * d0 + w[0] * c1 - w[1] * c0
+    o_r[0] = r[0] + d0
+    o_r[1] = r[1] + d1
+    o_r[2] = r[2] + d2
+
+
+@njit(cache=True)
+def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
+                o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
+    """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
+
+    qe, dqe: the link's elastic coordinates at columns col0 .. col0 + ne - 1 of z; outputs must not
+    alias the root-frame inputs.  S: scratch (3 + 3 + ne, max(ne, 3)).
+    """
+    ne = qe.size
+    Hq = S[0]
+    for i in range(ne):
+        acc = 0.0
+        for k in range(ne):
+            acc += H[i, k] * qe[k]
+        Hq[i] = acc
+    qHq = 0.0
+    dHd = 0.0
+    rho1 = 0.0
+    rho2 = 0.0
+    dr0 = 0.0
+    dr1 = 0.0
+    dr2 = 0.0
+    ph0 = ph1 = ph2 = 0.0
+    dp0 = dp1 = dp2 = 0.0
+    for i in range(ne):
+        qHq += qe[i] * Hq[i]
+        acc = 0.0
+        for k in range(ne):
+            acc += H[i, k] * dqe[k]
+        dHd += dqe[i] * acc
+        rho1 += G[0, i] * qe[i]
+        rho2 += G[1, i] * qe[i]
+        dr0 -= Hq[i] * dqe[i]
+        dr1 += G[0, i] * dqe[i]
+        dr2 += G[1, i] * dqe[i]
+        ph0 += Phi[0, i] * qe[i]
+        ph1 += Phi[1, i] * qe[i]
+        ph2 += Phi[2, i] * qe[i]
+        dp0 += Phi[0, i] * dqe[i]
+        dp1 += Phi[1, i] * dqe[i]
+        dp2 += Phi[2, i] * dqe[i]
+    rho0 = xi - 0.5 * qHq
+    # d = A0 rho, A0 drho, A0 brho (brho = (-dq^T H dq, 0, 0))
+    d0 = A0[0, 0] * rho0 + A0[0, 1] * rho1 + A0[0, 2] * rho2
+    d1 = A0[1, 0] * rho0 + A0[1, 1] * rho1 + A0[1, 2] * rho2
+    d2 = A0[2, 0] * rho0 + A0[2, 1] * rho1 + A0[2, 2] * rho2
+    v0 = A0[0, 0] * dr0 + A0[0, 1] * dr1 + A0[0, 2] * dr2
+    v1 = A0[1, 0] * dr0 + A0[1, 1] * dr1 + A0[1, 2] * dr2
+    v2 = A0[2, 0] * dr0 + A0[2, 1] * dr1 + A0[2, 2] * dr2
+    o_r[0] = r0[0] + d0
+    o_r[1] = r0[1] + d1
+    o_r[2] = r0[2] + d2
+    for c in range(ncol):
+        j0, j1, j2 = JR0[0, c], JR0[1, c], JR0[2, c]
+        o_JT[0, c] = JT0[0, c] + j1 * d2 - j2 * d1
+        o_JT[1, c] = JT0[1, c] + j2 * d0 - j0 * d2
+        o_JT[2, c] = JT0[2, c] + j0 * d1 - j1 * d0
+        o_JR[0, c] = j0
+        o_JR[1, c] = j1
+        o_JR[2, c] = j2
+    for i in range(ne):
+        g0 = -Hq[i]
+        g1 = G[0, i]
+        g2 = G[1, i]
+        o_JT[0, col0 + i] += A0[0, 0] * g0 + A0[0, 1] * g1 + A0[0, 2] * g2
+        o_JT[1, col0 + i] += A0[1, 0] * g0 + A0[1, 1] * g1 + A0[1, 2] * g2
+        o_JT[2, col0 + i] += A0[2, 0] * g0 + A0[2, 1] * g1 + A0[2, 2] * g2
+    c0 = w0[1] * d2 - w0[2] * d1
+    c1 = w0[2] * d0 - w0[0] * d2
+    c2 = w0[0] * d1 - w0[1] * d0
+    o_aT[0] = (aT0[0] + aR0[1] * d2 - aR0[2] * d1 + w0[1] * c2 - w0[2] * c1
+               + 2.0 * (w0[1] * v2 - w0[2] * v1) - A0[0, 0] * dHd)
+    o_aT[1] = (aT0[1] + aR0[2] * d0 - aR0[0] * d2 + w0[2] * c0 - w0[0] * c2
+               + 2.0 * (w0[2] * v0 - w0[0] * v2) - A0[1, 0] * dHd)
+    o_aT[2] = (aT0[2] + aR0[0] * d1 - aR0[1] * d0 + w0[0] * c1 - w0[1] * c0
+               + 2.0 * (w0[0] * v1 - w0[1] * v0) - A0[2, 0] * dHd)
+    # slice rotation (theta, -w', v') as Cardan x-y-z angles relative to the root frame
+    Rrel = S[1:4, :3]
+    T = S[4:7, :3]
+    _cardan_xyz(ph0, ph1, ph2, Rrel, T)
+    wr0 = T[0, 0] * dp0 + T[0, 1] * dp1 + T[0, 2] * dp2
+    wr1 = T[1, 0] * dp0 + T[1, 1] * dp1 + T[1, 2] * dp2
+    wr2 = T[2, 0] * dp0 + T[2, 1] * dp1 + T[2, 2] * dp2
+    # bias of omega_rel: (u1 dp0) x u2 dp1 + (u1 dp0 + u2 dp1) x u3 dp2, u1 = e_x
+    u20, u21, u22 = T[0, 1], T[1, 1], T[2, 1]
+    u30, u31, u32 = T[0, 2], T[1, 2], T[2, 2]
+    # e_x x u2 = (0, -u22, u21)
+    b0 = 0.0
+    b1 = -u22 * dp0 * dp1
+    b2 = u21 * dp0 * dp1
+    s0 = dp0 + u20 * dp1
+    s1 = u21 * dp1
+    s2 = u22 * dp1
+    b0 += (s1 * u32 - s2 * u31) * dp2
+    b1 += (s2 * u30 - s0 * u32) * dp2
+    b2 += (s0 * u31 - s1 * u30) * dp2
+    aw0 = A0[0, 0] * wr0 + A0[0, 1] * wr1 + A0[0, 2] * wr2
+    aw1 = A0[1, 0] * wr0 + A0[1, 1] * wr1 + A0[1, 2] * wr2
+    aw2 = A0[2, 0] * wr0 + A0[2, 1] * wr1 + A0[2, 2] * wr2
+    o_w[0] = w0[0] + aw0
+    o_w[1] = w0[1] + aw1
+    o_w[2] = w0[2] + aw2
+    o_aR[0] = aR0[0] + w0[1] * aw2 - w0[2] * aw1 + A0[0, 0] * b0 + A0[0, 1] * b1 + A0[0, 2] * b2
+    o_aR[1] = aR0[1] + w0[2] * aw0 - w0[0] * aw2 + A0[1, 0] * b0 + A0[1, 1] * b1 + A0[1, 2] * b2
+    o_aR[2] = aR0[2] + w0[0] * aw1 - w0[1] * aw0 + A0[2, 0] * b0 + A0[2, 1] * b1 + A0[2, 2] * b2
+    # JR of the link's own columns: A0 T Phi
+    for i in range(ne):
+        t0 = T[0, 0] * Phi[0, i] + T[0, 1] * Phi[1, i] + T[0, 2] * Phi[2, i]
+        t1 = T[1, 0] * Phi[0, i] + T[1, 1] * Phi[1, i] + T[1, 2] * Phi[2, i]
+        t2 = T[2, 0] * Phi[0, i] + T[2, 1] * Phi[1, i] + T[2, 2] * Phi[2, i]
+        o_JR[0, col0 + i] += A0[0, 0] * t0 + A0[0, 1] * t1 + A0[0, 2] * t2
+        o_JR[1, col0 + i] += A0[1, 0] * t0 + A0[1, 1] * t1 + A0[1, 2] * t2
+        o_JR[2, col0 + i] += A0[2, 0] * t0 + A0[2, 1] * t1 + A0[2, 2] * t2
+    _matmul3(A0, Rrel, o_A)
+
+
+@njit(cache=True)
+def n_bodies(D):
+    return D.nj + int(D.l_np.sum()) + 1
+
+
+@njit(cache=True)
+def chain(q, dq, D):
+    """Forward pass over the chain at state (q, dq) = ((q_M, q_A, q_e), ...).
+
+    Returns (m, I, L, r, w, JT, JR, aT, aR, ncolA, ncolE, first_body_of_link, root_r, root_A, ee_r, ee_A):
+    per body b: mass m[b], world inertia I[b] (about its COG) and a factor L[b] with I = L L^T,
+    COG position r[b], angular velocity
+    w[b], Jacobians JT[b], JR[b] (3, nz) and bias accelerations aT[b], aR[b]; the body depends on the
+    columns 0..ncolA[b]-1 (q_A) and nj..nj+ncolE[b]-1 (q_e) of z only.  Link roots: first body index,
+    root position and orientation.  ee_r, ee_A: end-effector point and the last tip frame.
+    """
+    nj = D.nj
+    nz = D.nz
+    nb = n_bodies(D)
+    bm = np.zeros(nb)
+    bI = np.zeros((nb, 3, 3))
+    bL = np.zeros((nb, 3, 3))
+    br = np.zeros((nb, 3))
+    bw = np.zeros((nb, 3))
+    bJT = np.zeros((nb, 3, nz))
+    bJR = np.zeros((nb, 3, nz))
+    baT = np.zeros((nb, 3))
+    baR = np.zeros((nb, 3))
+    ncA = np.zeros(nb, np.int64)
+    ncE = np.zeros(nb, np.int64)
+    nl = D.l_L.size
+    first = np.zeros(nl, np.int64)
+    root_r = np.zeros((nl, 3))
+    root_A = np.zeros((nl, 3, 3))
+    E = D.l_G.shape[3]
+    S = np.zeros((7, max(E, 3)))
+    qe = np.zeros(E)
+    dqe = np.zeros(E)
+    tmp = np.zeros((3, 3))
+    # current frame (double-buffered for the tip update)
+    r = np.zeros(3)
+    A = np.eye(3)
+    w = np.zeros(3)
+    JT = np.zeros((3, nz))
+    JR = np.zeros((3, nz))
+    aT = np.zeros(3)
+    aR = np.zeros(3)
+    r2 = np.zeros(3)
+    A2 = np.zeros((3, 3))
+    w2 = np.zeros(3)
+    JT2 = np.zeros((3, nz))
+    JR2 = np.zeros((3, nz))
+    aT2 = np.zeros(3)
+    aR2 = np.zeros(3)
+    u = np.zeros(3)
+    e_end = 0
+    ib = 0
+    for j in range(nj):
+        qa = q[nj + j]
+        dqa = dq[nj + j]
+        _offset(r, A, w, JT, JR, aT, aR, D.j_off[j], nz, r, JT, aT)
+        _matmul3(A, D.j_R[j], tmp)
+        A[:, :] = tmp
+        _matvec(A, D.j_axis[j], u)
+        # the axis turns with the parent frame: d/dt u = w x u
+        aR[0] += (w[1] * u[2] - w[2] * u[1]) * dqa
+        aR[1] += (w[2] * u[0] - w[0] * u[2]) * dqa
+        aR[2] += (w[0] * u[1] - w[1] * u[0]) * dqa
+        for k in range(3):
+            w[k] += u[k] * dqa
+            JR[k, j] += u[k]
+        _matmul3(A, _rot_axis(D.j_axis[j], qa), tmp)
+        A[:, :] = tmp
+        # housing j, rigid in the joint frame
+        _offset(r, A, w, JT, JR, aT, aR, D.h_c[j], nz, br[ib], bJT[ib], baT[ib])
+        bm[ib] = D.h_m[j]
+        _matmul3(A, D.h_I[j], tmp)
+        _matmul3(tmp, A.T, bI[ib])
+        _matmul3(A, D.h_L[j], bL[ib])
+        bw[ib] = w
+        bJR[ib] = JR
+        baR[ib] = aR
+        ncA[ib] = j + 1
+        ncE[ib] = e_end
+        ib += 1
+        lk = D.j_link[j]
+        if lk >= 0:
+            _offset(r, A, w, JT, JR, aT, aR, D.l_off[lk], nz, r, JT, aT)
+            root_r[lk] = r
+            root_A[lk] = A
+            first[lk] = ib
+            e0 = D.l_e0[lk]
+            ne = D.l_ne[lk]
+            qv = qe[:ne]
+            dqv = dqe[:ne]
+            for i in range(ne):
+                qv[i] = q[2 * nj + e0 + i]
+                dqv[i] = dq[2 * nj + e0 + i]
+            col0 = nj + e0
+            for k in range(D.l_np[lk]):
+                _link_point(r, A, w, JT, JR, aT, aR, qv, dqv, col0, nz, D.l_xi[lk, k],
+                            D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k],
+                            br[ib], tmp, bw[ib], bJT[ib], bJR[ib], baT[ib], baR[ib], S)
+                bm[ib] = D.l_m[lk, k]
+                Ik = D.l_I[lk, k]
+                for a in range(3):
+                    for b in range(3):
+                        bI[ib, a, b] = tmp[a, 0] * Ik[0] * tmp[b, 0] + tmp[a, 1] * Ik[1] * tmp[b, 1] \
+                            + tmp[a, 2] * Ik[2] * tmp[b, 2]
+                    for b in range(3):
+                        bL[ib, a, b] = tmp[a, b] * np.sqrt(Ik[b])
+                ncA[ib] = j + 1
+                ncE[ib] = e0 + ne
+                ib += 1
+            _link_point(r, A, w, JT, JR, aT, aR, qv, dqv, col0, nz, D.l_L[lk],
+                        D.t_G[lk], D.t_Phi[lk], D.t_H[lk], r2, A2, w2, JT2, JR2, aT2, aR2, S)
+            r, r2 = r2, r
+            A, A2 = A2, A
+            w, w2 = w2, w
+            JT, JT2 = JT2, JT
+            JR, JR2 = JR2, JR
+            aT, aT2 = aT2, aT
+            aR, aR2 = aR2, aR
+            e_end = e0 + ne
+    # payload, rigid in the last tip frame
+    _offset(r, A, w, JT, JR, aT, aR, D.p_c, nz, br[ib], bJT[ib], baT[ib])
+    bm[ib] = D.p_m
+    _matmul3(A, D.p_I, tmp)
+    _matmul3(tmp, A.T, bI[ib])
+    _matmul3(A, D.p_L, bL[ib])
+    bw[ib] = w
+    bJR[ib] = JR
+    baR[ib] = aR
+    ncA[ib] = nj
+    ncE[ib] = e_end
+    ee_r = r + A @ D.ee_off
+    return bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, A.copy()
+
+
+@njit(cache=True)
+def _tip_frame(q, D, r, A, upto):
+    """Position r and orientation A (in place) of the frame before joint `upto` (upto = nj: the
+    last tip frame), positions only."""
+    nj = D.nj
+    R = np.zeros((3, 3))
+    T = np.zeros((3, 3))
+    tmp = np.zeros((3, 3))
+    d = np.zeros(3)
+    for j in range(upto):
+        _matvec(A, D.j_off[j], d)
+        r += d
+        _matmul3(A, D.j_R[j], tmp)
+        _matmul3(tmp, _rot_axis(D.j_axis[j], q[nj + j]), A)
+        lk = D.j_link[j]
+        if lk >= 0:
+            _matvec(A, D.l_off[lk], d)
+            r += d
+            e0 = 2 * nj + D.l_e0[lk]
+            ne = D.l_ne[lk]
+            G = D.t_G[lk]
+            Hm = D.t_H[lk]
+            Ph = D.t_Phi[lk]
+            qHq = 0.0
+            rho1 = rho2 = p0 = p1 = p2 = 0.0
+            for i in range(ne):
+                qi = q[e0 + i]
+                acc = 0.0
+                for k in range(ne):
+                    acc += Hm[i, k] * q[e0 + k]
+                qHq += qi * acc
+                rho1 += G[0, i] * qi
+                rho2 += G[1, i] * qi
+                p0 += Ph[0, i] * qi
+                p1 += Ph[1, i] * qi
+                p2 += Ph[2, i] * qi
+            rho0 = D.l_L[lk] - 0.5 * qHq
+            for k in range(3):
+                r[k] += A[k, 0] * rho0 + A[k, 1] * rho1 + A[k, 2] * rho2
+            _cardan_xyz(p0, p1, p2, R, T)
+            _matmul3(A, R, tmp)
+            A[:, :] = tmp
+
+
+@njit(cache=True)
+def end_effector(q, D):
+    """End-effector position (world) at q (positions only)."""
+    r = np.zeros(3)
+    A = np.eye(3)
+    _tip_frame(q, D, r, A, D.nj)
+    d = np.zeros(3)
+    _matvec(A, D.ee_off, d)
+    return r + d
+
+
+@njit(cache=True)
+def end_effector_series(Q, D):
+    """End-effector positions (n, 3) for the rows of Q (n, n_q)."""
+    out = np.empty((Q.shape[0], 3))
+    for i in range(Q.shape[0]):
+        out[i] = end_effector(Q[i], D)
+    return out
+
+
+@njit(cache=True)
+def rigid_gravity_torques(q_joint, D):
+    """Joint torques (nj,) holding the rigid, undeformed robot at q_joint against gravity:
+    tau_j = -u_j . sum_{b outboard of j} (r_b - p_j) x m_b g (straight links: mass at mid-length)."""
+    nj = D.nj
+    n = D.n
+    q = np.zeros(n)
+    for j in range(nj):
+        q[nj + j] = q_joint[j]
+    # joint positions/axes and body COG moments, walking the rigid chain
+    pj = np.zeros((nj, 3))
+    uj = np.zeros((nj, 3))
+    mr = np.zeros((nj + 1, 3))      # sum m r of the bodies of joint j (index nj: payload)
+    mm = np.zeros(nj + 1)
+    r = np.zeros(3)
+    A = np.eye(3)
+    tmp = np.zeros((3, 3))
+    d = np.zeros(3)
+    for j in range(nj):
+        _matvec(A, D.j_off[j], d)
+        r += d
+        _matmul3(A, D.j_R[j], tmp)
+        A[:, :] = tmp
+        _matvec(A, D.j_axis[j], d)
+        uj[j] = d
+        pj[j] = r
+        _matmul3(A, _rot_axis(D.j_axis[j], q_joint[j]), tmp)
+        A[:, :] = tmp
+        _matvec(A, D.h_c[j], d)
+        mm[j] += D.h_m[j]
+        mr[j] += D.h_m[j] * (r + d)
+        lk = D.j_link[j]
+        if lk >= 0:
+            _matvec(A, D.l_off[lk], d)
+            r += d
+            mL = 0.0
+            for k in range(D.l_np[lk]):
+                mL += D.l_m[lk, k]
+            L = D.l_L[lk]
+            mm[j] += mL
+            for k in range(3):
+                mr[j, k] += mL * (r[k] + 0.5 * L * A[k, 0])
+                r[k] += L * A[k, 0]
+    _matvec(A, D.p_c, d)
+    mm[nj] = D.p_m
+    mr[nj] = D.p_m * (r + d)
+    tau = np.zeros(nj)
+    g = D.g
+    for j in range(nj):
+        M = 0.0
+        s = np.zeros(3)
+        for b in range(j, nj + 1):
+            M += mm[b]
+            s += mr[b]
+        c = s - M * pj[j]
+        # tau_j = -u . (c x g)
+        cx = c[1] * g[2] - c[2] * g[1]
+        cy = c[2] * g[0] - c[0] * g[2]
+        cz = c[0] * g[1] - c[1] * g[0]
+        tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
+    return tau
+
+
+@njit(cache=True)
+def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
+    """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
+    angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
+    ne = qe.size
+    Hq = S[0]
+    for i in range(ne):
+        acc = 0.0
+        for k in range(ne):
+            acc += H[i, k] * qe[k]
+        Hq[i] = acc
+    qHq = dHd = 0.0
+    rho1 = rho2 = dr0 = dr1 = dr2 = ar0 = ar1 = ar2 = 0.0
+    ph0 = ph1 = ph2 = dp0 = dp1 = dp2 = ap0 = ap1 = ap2 = 0.0
+    for i in range(ne):
+        qHq += qe[i] * Hq[i]
+        acc = 0.0
+        for k in range(ne):
+            acc += H[i, k] * dqe[k]
+        dHd += dqe[i] * acc
+        rho1 += G[0, i] * qe[i]
+        rho2 += G[1, i] * qe[i]
+        dr0 -= Hq[i] * dqe[i]
+        dr1 += G[0, i] * dqe[i]
+        dr2 += G[1, i] * dqe[i]
+        ar0 -= Hq[i] * ddqe[i]
+        ar1 += G[0, i] * ddqe[i]
+        ar2 += G[1, i] * ddqe[i]
+        ph0 += Phi[0, i] * qe[i]
+        ph1 += Phi[1, i] * qe[i]
+        ph2 += Phi[2, i] * qe[i]
+        dp0 += Phi[0, i] * dqe[i]
+        dp1 += Phi[1, i] * dqe[i]
+        dp2 += Phi[2, i] * dqe[i]
+        ap0 += Phi[0, i] * ddqe[i]
+        ap1 += Phi[1, i] * ddqe[i]
+        ap2 += Phi[2, i] * ddqe[i]
+    rho0 = xi - 0.5 * qHq
+    ar0 -= dHd
+    d0 = A0[0, 0] * rho0 + A0[0, 1] * rho1 + A0[0, 2] * rho2
+    d1 = A0[1, 0] * rho0 + A0[1, 1] * rho1 + A0[1, 2] * rho2
+    d2 = A0[2, 0] * rho0 + A0[2, 1] * rho1 + A0[2, 2] * rho2
+    v0 = A0[0, 0] * dr0 + A0[0, 1] * dr1 + A0[0, 2] * dr2
+    v1 = A0[1, 0] * dr0 + A0[1, 1] * dr1 + A0[1, 2] * dr2
+    v2 = A0[2, 0] * dr0 + A0[2, 1] * dr1 + A0[2, 2] * dr2
+    c0 = w0[1] * d2 - w0[2] * d1
+    c1 = w0[2] * d0 - w0[0] * d2
+    c2 = w0[0] * d1 - w0[1] * d0
+    o_r[0] = r0[0] + d0
+    o_r[1] = r0[1] + d1
+    o_r[2] = r0[2] + d2
+    o_a[0] = (a0[0] + al0[1] * d2 - al0[2] * d1 + w0[1] * c2 - w0[2] * c1 + 2.0 * (w0[1] * v2 - w0[2] * v1)
+              + A0[0, 0] * ar0 + A0[0, 1] * ar1 + A0[0, 2] * ar2)
+    o_a[1] = (a0[1] + al0[2] * d0 - al0[0] * d2 + w0[2] * c0 - w0[0] * c2 + 2.0 * (w0[2] * v0 - w0[0] * v2)
+              + A0[1, 0] * ar0 + A0[1, 1] * ar1 + A0[1, 2] * ar2)
+    o_a[2] = (a0[2] + al0[0] * d1 - al0[1] * d0 + w0[0] * c1 - w0[1] * c0 + 2.0 * (w0[0] * v1 - w0[1] * v0)
+              + A0[2, 0] * ar0 + A0[2, 1] * ar1 + A0[2, 2] * ar2)
+    Rrel = S[1:4, :3]
+    T = S[4:7, :3]
+    _cardan_xyz(ph0, ph1, ph2, Rrel, T)
+    wr0 = T[0, 0] * dp0 + T[0, 1] * dp1 + T[0, 2] * dp2
+    wr1 = T[1, 0] * dp0 + T[1, 1] * dp1 + T[1, 2] * dp2
+    wr2 = T[2, 0] * dp0 + T[2, 1] * dp1 + T[2, 2] * dp2
+    u20, u21, u22 = T[0, 1], T[1, 1], T[2, 1]
+    u30, u31, u32 = T[0, 2], T[1, 2], T[2, 2]
+    b0 = 0.0
+    b1 = -u22 * dp0 * dp1
+    b2 = u21 * dp0 * dp1
+    s0 = dp0 + u20 * dp1
+    s1 = u21 * dp1
+    s2 = u22 * dp1
+    b0 += (s1 * u32 - s2 * u31) * dp2 + T[0, 0] * ap0 + T[0, 1] * ap1 + T[0, 2] * ap2
+    b1 += (s2 * u30 - s0 * u32) * dp2 + T[1, 0] * ap0 + T[1, 1] * ap1 + T[1, 2] * ap2
+    b2 += (s0 * u31 - s1 * u30) * dp2 + T[2, 0] * ap0 + T[2, 1] * ap1 + T[2, 2] * ap2
+    aw0 = A0[0, 0] * wr0 + A0[0, 1] * wr1 + A0[0, 2] * wr2
+    aw1 = A0[1, 0] * wr0 + A0[1, 1] * wr1 + A0[1, 2] * wr2
+    aw2 = A0[2, 0] * wr0 + A0[2, 1] * wr1 + A0[2, 2] * wr2
+    o_w[0] = w0[0] + aw0
+    o_w[1] = w0[1] + aw1
+    o_w[2] = w0[2] + aw2
+    o_al[0] = al0[0] + w0[1] * aw2 - w0[2] * aw1 + A0[0, 0] * b0 + A0[0, 1] * b1 + A0[0, 2] * b2
+    o_al[1] = al0[1] + w0[2] * aw0 - w0[0] * aw2 + A0[1, 0] * b0 + A0[1, 1] * b1 + A0[1, 2] * b2
+    o_al[2] = al0[2] + w0[0] * aw1 - w0[1] * aw0 + A0[2, 0] * b0 + A0[2, 1] * b1 + A0[2, 2] * b2
+    _matmul3(A0, Rrel, o_A)
+
+
+@njit(cache=True)
+def _acc_offset(r, A, w, a, al, p, o_r, o_a):
+    d0 = A[0, 0] * p[0] + A[0, 1] * p[1] + A[0, 2] * p[2]
+    d1 = A[1, 0] * p[0] + A[1, 1] * p[1] + A[1, 2] * p[2]
+    d2 = A[2, 0] * p[0] + A[2, 1] * p[1] + A[2, 2] * p[2]
+    c0 = w[1] * d2 - w[2] * d1
+    c1 = w[2] * d0 - w[0] * d2
+    c2 = w[0] * d1 - w[1] * d0
+    o_a[0] = a[0] + al[1] * d2 - al[2] * d1 + w[1] * c2 - w[2] * c1
+    o_a[1] = a[1] + al[2] * d0 - al[0] * d2 + w[2] * c0 - w[0] * c2
+    o_a[2] = a[2] + al[0] * d1 - al[1] * d0 + w[0] * c1 - w[1] * c0
+    o_r[0] = r[0] + d0
+    o_r[1] = r[1] + d1
+    o_r[2] = r[2] + d2
+
+
+@njit(cache=True)
+def body_accelerations(q, dq, ddq, D):
+    """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
+    angular velocity, linear and angular acceleration; plus link roots (first body, position,
+    orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R."""
+    nj = D.nj
+    nb = n_bodies(D)
+    bm = np.zeros(nb)
+    bI = np.zeros((nb, 3, 3))
+    br = np.zeros((nb, 3))
+    bw = np.zeros((nb, 3))
+    ba = np.zeros((nb, 3))
+    bal = np.zeros((nb, 3))
+    nl = D.l_L.size
+    first = np.zeros(nl, np.int64)
+    root_r = np.zeros((nl, 3))
+    root_A = np.zeros((nl, 3, 3))
+    E = D.l_G.shape[3]
+    S = np.zeros((7, max(E, 3)))
+    qe = np.zeros(E)
+    dqe = np.zeros(E)
+    ddqe = np.zeros(E)
+    tmp = np.zeros((3, 3))
+    r = np.zeros(3)
+    A = np.eye(3)
+    w = np.zeros(3)
+    a = np.zeros(3)
+    al = np.zeros(3)
+    r2 = np.zeros(3)
+    A2 = np.zeros((3, 3))
+    w2 = np.zeros(3)
+    a2 = np.zeros(3)
+    al2 = np.zeros(3)
+    u = np.zeros(3)
+    ib = 0
+    for j in range(nj):
+        _acc_offset(r, A, w, a, al, D.j_off[j], r, a)
+        _matmul3(A, D.j_R[j], tmp)
+        A[:, :] = tmp
+        _matvec(A, D.j_axis[j], u)
+        dqa = dq[nj + j]
+        ddqa = ddq[nj + j]
+        al[0] += (w[1] * u[2] - w[2] * u[1]) * dqa + u[0] * ddqa
+        al[1] += (w[2] * u[0] - w[0] * u[2]) * dqa + u[1] * ddqa
+        al[2] += (w[0] * u[1] - w[1] * u[0]) * dqa + u[2] * ddqa
+        for k in range(3):
+            w[k] += u[k] * dqa
+        _matmul3(A, _rot_axis(D.j_axis[j], q[nj + j]), tmp)
+        A[:, :] = tmp
+        _acc_offset(r, A, w, a, al, D.h_c[j], br[ib], ba[ib])
+        bm[ib] = D.h_m[j]
+        _matmul3(A, D.h_I[j], tmp)
+        _matmul3(tmp, A.T, bI[ib])
+        bw[ib] = w
+        bal[ib] = al
+        ib += 1
+        lk = D.j_link[j]
+        if lk >= 0:
+            _acc_offset(r, A, w, a, al, D.l_off[lk], r, a)
+            root_r[lk] = r
+            root_A[lk] = A
+            first[lk] = ib
+            e0 = D.l_e0[lk]
+            ne = D.l_ne[lk]
+            qv = qe[:ne]
+            dqv = dqe[:ne]
+            ddqv = ddqe[:ne]
+            for i in range(ne):
+                qv[i] = q[2 * nj + e0 + i]
+                dqv[i] = dq[2 * nj + e0 + i]
+                ddqv[i] = ddq[2 * nj + e0 + i]
+            for k in range(D.l_np[lk]):
+                _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k],
+                           D.l_H[lk, k], br[ib], tmp, bw[ib], ba[ib], bal[ib], S)
+                bm[ib] = D.l_m[lk, k]
+                Ik = D.l_I[lk, k]
+                for x in range(3):
+                    for y in range(3):
+                        bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
+                            + tmp[x, 2] * Ik[2] * tmp[y, 2]
+                ib += 1
+            _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk],
+                       r2, A2, w2, a2, al2, S)
+            r, r2 = r2, r
+            A, A2 = A2, A
+            w, w2 = w2, w
+            a, a2 = a2, a
+            al, al2 = al2, al
+    _acc_offset(r, A, w, a, al, D.p_c, br[ib], ba[ib])
+    bm[ib] = D.p_m
+    _matmul3(A, D.p_I, tmp)
+    _matmul3(tmp, A.T, bI[ib])
+    bw[ib] = w
+    bal[ib] = al
+    return bm, bI, br, bw, ba, bal, first, root_r, root_A

@@ -1,0 +1,281 @@
+"""Equations of motion of the elastic robot, M(q) ddq + h(q, dq) = Q(q, dq, tau), direct Ritz form.
+
+Coordinates q = (q_M (nj), q_A (nj), q_e (ne)): motor angles (output side), link-side joint angles,
+and the Ritz coordinates of all links (per link (q_v, q_w, q_theta), paper eq. (1)).
+
+    M = blockdiag(J_M i_G^2, M_zz(z)),  M_zz = sum_b m J_T^T J_T + J_R^T I J_R   (z = (q_A, q_e))
+    h_z = sum_b J_T^T m (a_T - g) + J_R^T (I a_R + omega x I omega)        (bias + gravity)
+    Q_M = tau_motor - tau_gear,  Q_A = tau_gear,  Q_e = -K_el q_e - D_el dq_e,
+    tau_gear = c (q_M - q_A) + d (dq_M - dq_A),  D_el = beta K_el (stiffness-proportional),
+
+with the sums over the mass elements of kinematics.chain (housings, Gauss slices of every link,
+payload).  The projection equation with exact Jacobians and bias accelerations equals Lagrange's
+equations of T = 1/2 dq^T M dq, so the model conserves T + V (V: gravity, K_el, gear springs).
+Geometric stiffening enters through the foreshortening term of the slice positions (link.py).
+
+Interface for alternative forward dynamics (e.g. the O(n) recursion): `mass_and_rhs(q, dq, tau, D)`
+returns (M, rhs) with M ddq = rhs, `accelerations(q, dq, tau, D)` returns ddq; both numba functions
+on the ModelData arrays built by `build_model(robot)`.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .kinematics import chain, end_effector, end_effector_series, rigid_gravity_torques
+from .link import LinkTables, build_link_tables
+
+ModelData = namedtuple("ModelData", [
+    "nj", "nz", "n", "j_off", "j_R", "j_axis", "j_link", "h_m", "h_c", "h_I", "h_L",
+    "l_off", "l_e0", "l_ne", "l_np", "l_L", "l_xi", "l_m", "l_I", "l_G", "l_Phi", "l_H",
+    "t_G", "t_Phi", "t_H", "p_m", "p_c", "p_I", "p_L", "ee_off", "g",
+    "c", "d", "rotor", "K_el", "D_el",
+])
+
+
+@dataclass
+class Model:
+    """The assembled model of a robot: numba arrays plus names and the link tables."""
+
+    data: ModelData
+    links: list[LinkTables]
+    joint_names: list[str]
+    elastic_names: list[str]
+
+    @property
+    def nj(self) -> int:
+        return self.data.nj
+
+    @property
+    def ne(self) -> int:
+        return self.data.nz - self.data.nj
+
+    @property
+    def n(self) -> int:
+        return self.data.n
+
+    def coordinate_names(self) -> list[str]:
+        return ([f"{j}.q_M" for j in self.joint_names] + [f"{j}.q_A" for j in self.joint_names]
+                + list(self.elastic_names))
+
+    def mass_and_rhs(self, q, dq, tau_motor):
+        return mass_and_rhs(np.asarray(q, float), np.asarray(dq, float), np.asarray(tau_motor, float), self.data)
+
+    def accelerations(self, q, dq, tau_motor):
+        return accelerations(np.asarray(q, float), np.asarray(dq, float), np.asarray(tau_motor, float), self.data)
+
+    def energy(self, q, dq):
+        """(kinetic, potential) energy in J; potential = gravity + link strain + gear springs."""
+        return energy(np.asarray(q, float), np.asarray(dq, float), self.data)
+
+    def end_effector(self, q):
+        return end_effector(np.ascontiguousarray(q, dtype=float), self.data)
+
+    def end_effector_series(self, Q):
+        return end_effector_series(np.ascontiguousarray(Q, dtype=float), self.data)
+
+    def rigid_state(self, q_joint):
+        """q with q_M = q_A = q_joint and q_e = 0."""
+        q = np.zeros(self.n)
+        q[:self.nj] = q_joint
+        q[self.nj:2 * self.nj] = q_joint
+        return q
+
+
+def _sqrt_inertia(I):
+    """A factor L with I = L L^T (principal axes scaled by sqrt of the principal moments)."""
+    lam, V = np.linalg.eigh(np.asarray(I, float))
+    return V * np.sqrt(np.clip(lam, 0.0, None))
+
+
+def build_model(robot, *, stiffening: bool | None = None) -> Model:
+    """Assemble the model arrays of a Robot (robot.py)."""
+    sim = robot.sim
+    stiff = sim.geometric_stiffening if stiffening is None else stiffening
+    tables = []
+    for lk in robot.links:
+        s, m = lk.section, lk.material
+        tables.append(build_link_tables(
+            L_m=lk.length_m, area_m2=s.area_m2, I_y_m4=s.I_y_m4, I_z_m4=s.I_z_m4, I_t_m4=s.I_t_m4,
+            E_pa=m.E_pa, G_pa=m.G_pa, density_kg_m3=m.density_kg_m3, n_v=lk.shapes.n_v, n_w=lk.shapes.n_w,
+            n_t=lk.shapes.n_t, kind=lk.shapes.kind, n_quad=sim.quadrature_points, stiffening=stiff,
+            rotary_inertia=sim.rotary_inertia, damping_ratio=sim.structural_damping))
+    nj = len(robot.joints)
+    nl = len(tables)
+    ne_l = [t.ne for t in tables]
+    ne = int(sum(ne_l))
+    E = max(ne_l + [1])
+    P = max([t.xi.size for t in tables] + [1])
+    j_link = np.full(nj, -1, np.int64)
+    for i, lk in enumerate(robot.links):
+        j_link[lk.joint] = i
+    l_e0 = np.zeros(nl, np.int64)
+    l_e0[1:] = np.cumsum(ne_l)[:-1] if nl > 1 else []
+    l_xi = np.zeros((nl, P))
+    l_m = np.zeros((nl, P))
+    l_I = np.zeros((nl, P, 3))
+    l_G = np.zeros((nl, P, 2, E))
+    l_Phi = np.zeros((nl, P, 3, E))
+    l_H = np.zeros((nl, P, E, E))
+    t_G = np.zeros((nl, 2, E))
+    t_Phi = np.zeros((nl, 3, E))
+    t_H = np.zeros((nl, E, E))
+    K = np.zeros((ne, ne))
+    Dm = np.zeros((ne, ne))
+    names = []
+    for i, t in enumerate(tables):
+        k, e = t.xi.size, t.ne
+        l_xi[i, :k] = t.xi
+        l_m[i, :k] = t.m
+        l_I[i, :k] = t.I
+        l_G[i, :k, :, :e] = t.G
+        l_Phi[i, :k, :, :e] = t.Phi
+        l_H[i, :k, :e, :e] = t.H
+        t_G[i, :, :e] = t.tip_G
+        t_Phi[i, :, :e] = t.tip_Phi
+        t_H[i, :e, :e] = t.tip_H
+        s = slice(l_e0[i], l_e0[i] + e)
+        K[s, s] = t.K_el
+        Dm[s, s] = t.beta_s * t.K_el
+        names += ([f"link{i + 1}.v{n + 1}" for n in range(t.n_v)] + [f"link{i + 1}.w{n + 1}" for n in range(t.n_w)]
+                  + [f"link{i + 1}.theta{n + 1}" for n in range(t.n_t)])
+    J = robot.joints
+    links = robot.links
+    l_off = np.array([lk.offset_m for lk in links]).reshape(nl, 3)
+    data = ModelData(
+        nj=nj, nz=nj + ne, n=2 * nj + ne,
+        j_off=np.array([j.offset_m for j in J]), j_R=np.array([j.rotation for j in J]),
+        j_axis=np.array([j.axis for j in J]), j_link=j_link,
+        h_m=np.array([j.housing.mass_kg for j in J]), h_c=np.array([j.housing.cog_m for j in J]),
+        h_I=np.array([j.housing.inertia_kgm2 for j in J]),
+        h_L=np.array([_sqrt_inertia(j.housing.inertia_kgm2) for j in J]),
+        l_off=l_off, l_e0=l_e0, l_ne=np.array(ne_l, np.int64).reshape(nl),
+        l_np=np.array([t.xi.size for t in tables], np.int64).reshape(nl),
+        l_L=np.array([t.L_m for t in tables]).reshape(nl), l_xi=l_xi, l_m=l_m, l_I=l_I, l_G=l_G,
+        l_Phi=l_Phi, l_H=l_H, t_G=t_G, t_Phi=t_Phi, t_H=t_H,
+        p_m=float(robot.payload.mass_kg), p_c=np.array(robot.payload.cog_m, float),
+        p_I=np.array(robot.payload.inertia_kgm2, float), p_L=_sqrt_inertia(robot.payload.inertia_kgm2),
+        ee_off=np.array(robot.ee_offset_m, float),
+        g=np.array(robot.gravity_m_s2, float),
+        c=np.array([j.gearbox.stiffness_nm_rad for j in J]), d=np.array([j.gearbox.damping_nms_rad for j in J]),
+        rotor=np.array([j.gearbox.reflected_inertia_kgm2 for j in J]), K_el=K, D_el=Dm)
+    return Model(data=data, links=tables, joint_names=[j.name for j in J], elastic_names=names)
+
+
+@njit(cache=True)
+def mechanical_mass_and_bias(q, dq, D):
+    """M_zz (nz, nz) and h_z (nz,) (inertial bias minus gravity) of the mechanical coordinates z.
+
+    M_zz = B^T B with the rows sqrt(m) J_T and L^T J_R of every body (I = L L^T), one BLAS product.
+    """
+    nj = D.nj
+    nz = D.nz
+    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, dq, D)
+    nb = bm.size
+    B = np.zeros((6 * nb, nz))
+    h = np.zeros(nz)
+    g = D.g
+    for b in range(nb):
+        sm = np.sqrt(bm[b])
+        JT = bJT[b]
+        JR = bJR[b]
+        L = bL[b]
+        I = bI[b]
+        w = bw[b]
+        aR = baR[b]
+        m = bm[b]
+        f0 = m * (baT[b, 0] - g[0])
+        f1 = m * (baT[b, 1] - g[1])
+        f2 = m * (baT[b, 2] - g[2])
+        Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
+        Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
+        Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
+        r0 = I[0, 0] * aR[0] + I[0, 1] * aR[1] + I[0, 2] * aR[2] + w[1] * Iw2 - w[2] * Iw1
+        r1 = I[1, 0] * aR[0] + I[1, 1] * aR[1] + I[1, 2] * aR[2] + w[2] * Iw0 - w[0] * Iw2
+        r2 = I[2, 0] * aR[0] + I[2, 1] * aR[1] + I[2, 2] * aR[2] + w[0] * Iw1 - w[1] * Iw0
+        row = 6 * b
+        for part in range(2):
+            c_lo = 0 if part == 0 else nj
+            c_hi = ncA[b] if part == 0 else nj + ncE[b]
+            for c in range(c_lo, c_hi):
+                j0, j1, j2 = JT[0, c], JT[1, c], JT[2, c]
+                k0, k1, k2 = JR[0, c], JR[1, c], JR[2, c]
+                h[c] += j0 * f0 + j1 * f1 + j2 * f2 + k0 * r0 + k1 * r1 + k2 * r2
+                B[row, c] = sm * j0
+                B[row + 1, c] = sm * j1
+                B[row + 2, c] = sm * j2
+                B[row + 3, c] = L[0, 0] * k0 + L[1, 0] * k1 + L[2, 0] * k2
+                B[row + 4, c] = L[0, 1] * k0 + L[1, 1] * k1 + L[2, 1] * k2
+                B[row + 5, c] = L[0, 2] * k0 + L[1, 2] * k1 + L[2, 2] * k2
+    M = B.T @ B
+    return M, h
+
+
+@njit(cache=True)
+def mass_and_rhs(q, dq, tau_motor, D):
+    """Full M (n, n) and rhs = Q - h (n,) so that M ddq = rhs."""
+    nj = D.nj
+    n = D.n
+    Mz, hz = mechanical_mass_and_bias(q, dq, D)
+    M = np.zeros((n, n))
+    rhs = np.zeros(n)
+    for i in range(nj):
+        M[i, i] = D.rotor[i]
+    M[nj:, nj:] = Mz
+    qM = q[:nj]
+    qA = q[nj:2 * nj]
+    tau_g = D.c * (qM - qA) + D.d * (dq[:nj] - dq[nj:2 * nj])
+    rhs[:nj] = tau_motor - tau_g
+    rhs[nj:2 * nj] = tau_g - hz[:nj]
+    qe = np.ascontiguousarray(q[2 * nj:])
+    dqe = np.ascontiguousarray(dq[2 * nj:])
+    rhs[2 * nj:] = -(D.K_el @ qe) - (D.D_el @ dqe) - hz[nj:]
+    return M, rhs
+
+
+@njit(cache=True)
+def accelerations(q, dq, tau_motor, D):
+    M, rhs = mass_and_rhs(q, dq, tau_motor, D)
+    return np.linalg.solve(M, rhs)
+
+
+@njit(cache=True)
+def energy(q, dq, D):
+    """Kinetic and potential energy (gravity + strain + gear springs) at (q, dq)."""
+    nj = D.nj
+    M, _ = mass_and_rhs(q, np.zeros(q.size), np.zeros(nj), D)
+    T = 0.5 * np.dot(np.ascontiguousarray(dq), M @ np.ascontiguousarray(dq))
+    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, dq, D)
+    V = 0.0
+    for b in range(bm.size):
+        V -= bm[b] * (D.g @ br[b])
+    qe = np.ascontiguousarray(q[2 * nj:])
+    V += 0.5 * np.dot(qe, D.K_el @ qe)
+    dqm = q[:nj] - q[nj:2 * nj]
+    V += 0.5 * np.sum(D.c * dqm * dqm)
+    return T, V
+
+
+@njit(cache=True)
+def gravity_torques(q_joint, D):
+    """Joint torques holding the rigid, undeformed robot at q_joint against gravity (nj,)."""
+    nj = D.nj
+    n = D.n
+    q = np.zeros(n)
+    q[:nj] = q_joint
+    q[nj:2 * nj] = q_joint
+    _, hz = mechanical_mass_and_bias(q, np.zeros(n), D)
+    return hz[:nj].copy()
+
+
+@njit(cache=True)
+def gravity_torques_series(Qj, D):
+    """Rigid gravity torques (n, nj) along Qj (n, nj) (kinematics.rigid_gravity_torques)."""
+    out = np.empty_like(Qj)
+    for i in range(Qj.shape[0]):
+        out[i] = rigid_gravity_torques(Qj[i], D)
+    return out

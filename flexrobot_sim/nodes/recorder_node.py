@@ -1,0 +1,260 @@
+"""recorder_node: records topics into a rosbag2-compatible MCAP file (bag.Ros2McapWriter).
+
+Raw subscriptions (the exact CDR bytes as received), reliable + keep-all QoS so nothing is
+dropped at the sim node's rates (a slow recorder throttles the publisher instead), RUN_INFO
+transient local. On SIGINT/SIGTERM it drains what DDS already held at the signal (messages
+that arrive later are not recorded, so a live stream cannot keep it open), writes the run metadata
+records (topics.META_RUN, META_POINTS from the latest RUN_INFO) and closes a valid indexed file.
+
+Loss it can detect is reported (log warnings, and a ``flexrobot.recorder`` metadata record):
+gaps in the sample times of the batched JointTrajectory streams, steps well above the regular
+one between the stamps of the other stamped streams, and DDS "message lost" events.
+
+Log time of each message: ``log_time: sim`` (default) = the sim time it carries (the stamp of
+its leading Header/Time; for unstamped types the latest sim time seen), as write_run_mcap does;
+``receive`` = wall-clock time when the message is taken, as rosbag2 does. Publish time = log time.
+"""
+
+import functools
+import importlib
+import json
+import sys
+import time
+
+from flexrobot_fatigue import cdr, topics
+from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.nodes import common
+from flexrobot_sim import bag as bagmod
+from flexrobot_sim import streams
+
+
+def message_class(type_name: str):
+    """The rclpy message class of 'pkg/msg/Type'."""
+    pkg, ns, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def is_stamped(type_name: str) -> bool:
+    """True when the type's first field is a std_msgs/Header or builtin_interfaces/Time."""
+    for line in bagmod.message_definition(type_name).splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        return line.split()[0] in ("std_msgs/Header", "Header", "builtin_interfaces/Time")
+    return False
+
+
+class TopicStats:
+    __slots__ = ("type_name", "stamped", "trajectory", "count", "last_seq", "lost_seq", "last_t_ns",
+                 "dt_ns", "gaps", "gap_samples", "dds_lost")
+
+    def __init__(self, type_name: str):
+        self.type_name = type_name
+        self.stamped = is_stamped(type_name)
+        self.trajectory = type_name == "trajectory_msgs/msg/JointTrajectory"
+        self.count = 0
+        self.last_seq = None
+        self.lost_seq = 0
+        self.last_t_ns = None
+        self.dt_ns = 0
+        self.gaps = 0
+        self.gap_samples = 0
+        self.dds_lost = 0
+
+
+class RecorderNode:
+    def __init__(self, node, executor):
+        self.node = node
+        self.executor = executor
+        self.log = node.get_logger()
+        default_output = time.strftime("flexrobot_%Y%m%d_%H%M%S.mcap")
+        self.output = common.param(node, "output", default_output, "MCAP file to write")
+        default_topics = list(streams.published_topics())
+        self.topic_names = common.string_array_param(
+            node, "topics", default_topics, "topics to record (default: everything sim_node publishes)")
+        self.log_time_mode = common.param(node, "log_time", "sim", "MCAP log time: sim (message stamp) or receive")
+        if self.log_time_mode not in ("sim", "receive"):
+            raise UserError(f"recorder parameter log_time must be 'sim' or 'receive', got {self.log_time_mode!r}")
+        chunk = common.param(node, "chunk_size", 1 << 20, "MCAP chunk size, bytes")
+        compression = common.param(node, "compression", "zstd", "chunk compression: zstd, lz4, none")
+        flush_s = common.param(node, "flush_interval_s", 1.0,
+                               "close a chunk at least this often (wall s): bounds what a hard kill loses")
+        self.bag = bagmod.Ros2McapWriter(self.output, chunk_size=int(chunk), compression=compression)
+        self.known_types = streams.published_topics()
+        self.stats: dict[str, TopicStats] = {}
+        self.subs = {}
+        self.closing = False
+        self._registered: set[str] = set()
+        self.run_info: dict | None = None
+        self.sim_now_ns = 0
+        self.work = common.WorkCounter()
+        self._pending_topics = [t for t in self.topic_names]
+        self._subscribe_known()
+        self._discovery_timer = node.create_timer(0.5, self._discover) if self._pending_topics else None
+        self._flush_timer = node.create_timer(float(flush_s), self.bag.flush) if flush_s > 0 else None
+        self.log.info(f"recording {len(self.topic_names)} topics to {self.output}")
+
+    # -- subscriptions ------------------------------------------------------------------------
+    def _subscribe_known(self) -> None:
+        for topic in list(self._pending_topics):
+            type_name = self.known_types.get(topic)
+            if type_name is not None:
+                self._subscribe(topic, type_name)
+
+    def _discover(self) -> None:
+        graph = dict(self.node.get_topic_names_and_types())
+        for topic in list(self._pending_topics):
+            types = graph.get(topic)
+            if types:
+                self._subscribe(topic, types[0])
+        if not self._pending_topics and self._discovery_timer is not None:
+            self._discovery_timer.cancel()
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        self._pending_topics.remove(topic)
+        self.stats[topic] = TopicStats(type_name)
+        qos = common.run_info_reader_qos() if topic == topics.RUN_INFO else common.stream_qos()
+        callback = functools.partial(self._on_message, topic)
+        events = SubscriptionEventCallbacks(message_lost=functools.partial(self._on_lost, topic))
+        try:
+            self.subs[topic] = self.node.create_subscription(message_class(type_name), topic, callback, qos,
+                                                             raw=True, event_callbacks=events)
+        except Exception:   # noqa: BLE001 - an rmw without the message-lost event: subscribe without it
+            self.subs[topic] = self.node.create_subscription(message_class(type_name), topic, callback, qos,
+                                                             raw=True)
+
+    def _on_lost(self, topic, info) -> None:
+        n = int(getattr(info, "total_count_change", 0))
+        if n:
+            self.stats[topic].dds_lost += n
+            self.log.warning(f"DDS reports {n} lost message(s) on {topic}")
+
+    # -- messages ------------------------------------------------------------------------------
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if self.closing:
+            return               # arrived after the stop marker: the file ends at the signal
+        self.work.tick()
+        st = self.stats[topic]
+        if topic not in self._registered:
+            self._registered.add(topic)
+            offered = [e.qos_profile for e in self.node.get_publishers_info_by_topic(topic)]
+            self.bag.add_topic(topic, st.type_name, offered or None)
+        stamp = None
+        if st.stamped:
+            try:
+                stamp = cdr.leading_stamp_ns(data)
+                self.sim_now_ns = max(self.sim_now_ns, stamp)
+            except ValueError:
+                stamp = None
+        if self.log_time_mode == "sim":
+            log_time = stamp if stamp is not None else self.sim_now_ns
+        else:
+            log_time = time.time_ns()
+        self.bag.write(topic, data, log_time)
+        st.count += 1
+        if st.trajectory:
+            self._check_samples(topic, st, data)
+        elif stamp is not None and topic in topics.SIM_TOPICS:     # the regular per-batch streams
+            self._check_stamps(topic, st, stamp)
+        if topic == topics.RUN_INFO:
+            try:
+                self.run_info = common.parse_run_info(cdr.decode_string(data))
+            except ValueError as exc:
+                self.log.warning(f"ignoring run info: {exc}")
+
+    def _check_stamps(self, topic: str, st: TopicStats, stamp: int) -> None:
+        """Regularly stamped streams (one message per batch): a step well above the regular one
+        means messages are missing."""
+        if st.last_t_ns is not None:
+            step = stamp - st.last_t_ns
+            if step <= 0:
+                st.dt_ns = 0                       # a new run (or a second publisher): relearn
+            elif st.dt_ns and step > 1.5 * st.dt_ns:
+                lost = round(step / st.dt_ns) - 1
+                st.lost_seq += lost
+                self.log.warning(f"{topic}: about {lost} message(s) missing between t = {st.last_t_ns / 1e9:.6f} s "
+                                 f"and {stamp / 1e9:.6f} s")
+            elif not st.dt_ns:
+                st.dt_ns = step
+        st.last_t_ns = stamp
+
+    def _check_samples(self, topic: str, st: TopicStats, data: bytes) -> None:
+        try:
+            msg = cdr.decode_trajectory(data)
+        except ValueError:
+            return
+        t = msg.t_ns
+        if t.size == 0:
+            return
+        if t.size > 1:
+            st.dt_ns = int(t[1] - t[0])
+        if st.last_t_ns is not None and st.dt_ns > 0:
+            gap = int(t[0] - st.last_t_ns)
+            if gap > 1.5 * st.dt_ns:
+                missing = round(gap / st.dt_ns) - 1
+                st.gaps += 1
+                st.gap_samples += missing
+                self.log.warning(f"{topic}: {missing} sample(s) missing between t = {st.last_t_ns / 1e9:.6f} s "
+                                 f"and {t[0] / 1e9:.6f} s")
+            elif gap <= 0:
+                self.log.info(f"{topic}: sim time went back to {t[0] / 1e9:.6f} s (a new run)")
+        st.last_t_ns = int(t[-1])
+
+    # -- closing -------------------------------------------------------------------------------
+    def loss_report(self) -> dict:
+        return {t: {"messages": s.count, "lost_messages": s.lost_seq, "sample_gaps": s.gaps,
+                    "missing_samples": s.gap_samples, "dds_lost": s.dds_lost}
+                for t, s in self.stats.items()}
+
+    def close(self) -> None:
+        if self.run_info is not None:
+            for name in (topics.META_RUN, topics.META_POINTS):
+                if isinstance(self.run_info.get(name), dict):
+                    self.bag.add_metadata(name, self.run_info[name])
+        report = self.loss_report()
+        self.bag.add_metadata("flexrobot.recorder", {"loss_report": json.dumps(report, sort_keys=True)})
+        self.bag.close()
+        total = sum(r["messages"] for r in report.values())
+        lost = {t: r for t, r in report.items()
+                if r["lost_messages"] or r["missing_samples"] or r["dds_lost"]}
+        if lost:
+            self.log.warning(f"closed {self.output}: {total} messages; detected loss: {json.dumps(lost)}")
+        else:
+            self.log.info(f"closed {self.output}: {total} messages on {len(self.bag.topics)} topics, "
+                          f"no loss detected")
+
+
+def main(args=None):
+    import rclpy
+
+    common.init(args)
+    stop = common.StopFlag()
+    node = rclpy.create_node("recorder_node")
+    executor = common.make_executor(node)
+    rec = None
+    code = 0
+    try:
+        rec = RecorderNode(node, executor)
+        marker = common.StopMarker(node)
+        common.spin_until(executor, lambda: stop.requested)
+        node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing")
+        marker.drain(executor, rec.work)
+        rec.closing = True
+    except UserError as exc:
+        node.get_logger().error(str(exc))
+        code = 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if rec is not None:
+            rec.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""sim_node: runs the representative load case of a robot and streams it on the topics of
+topics.py (messages built by streams.py, published as raw CDR bytes).
+
+It steps on sim time, not on wall timers: the simulation is advanced chunk by chunk
+(simulate.stream) and each batch is published when the wall clock reaches
+``t_batch_end / real_time_factor`` (absolute deadlines, so no drift); real_time_factor 0 publishes
+as fast as the subscribers take the data (reliable keep-all publishers block on a full reader).
+/clock carries the sim time of the last sample of each batch. RUN_INFO (latched) describes the
+run at the start and again, with t_task_s and J_osc_m, at the end.
+"""
+
+import sys
+import time
+
+from flexrobot_fatigue import topics
+from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.nodes import common
+from flexrobot_sim import streams
+from flexrobot_sim.nodes.recorder_node import message_class
+
+
+class SimNode:
+    def __init__(self, node, executor, stop):
+        self.node = node
+        self.executor = executor
+        self.stop = stop
+        self.log = node.get_logger()
+        p = common.param
+        self.robot_file = p(node, "robot", "", "robot YAML file ('' = the shipped config/robot.yaml)")
+        self.overrides = common.string_array_param(node, "overrides", [], "robot overrides, KEY=VALUE")
+        self.rate_hz = float(p(node, "rate_hz", 1000.0, "output sample rate, Hz"))
+        self.rtf = float(p(node, "real_time_factor", 1.0, "sim seconds per wall second; 0 = as fast as possible"))
+        self.cycles = int(p(node, "cycles", 1, "task cycles to run; 0 = loop forever"))
+        self.batch_size = int(p(node, "batch_size", streams.DEFAULT_BATCH, "samples per message"))
+        self.chunk_s = float(p(node, "chunk_s", 0.1, "simulated time per integration chunk, s"))
+        self.wait = common.parse_wait_spec(common.string_array_param(
+            node, "wait_for_subscribers", [], "start when these topics have subscribers: '<topic>=<count>'"))
+        self.wait_timeout_s = float(p(node, "wait_timeout_s", 30.0, "give up waiting for subscribers after, s"))
+        self.ack_timeout_s = float(p(node, "ack_timeout_s", 30.0, "at the end, wait this long for acknowledgements"))
+        for name, value, ok in (("rate_hz", self.rate_hz, self.rate_hz > 0), ("real_time_factor", self.rtf, self.rtf >= 0),
+                                ("cycles", self.cycles, self.cycles >= 0), ("batch_size", self.batch_size, self.batch_size >= 1),
+                                ("chunk_s", self.chunk_s, self.chunk_s > 0)):
+            if not ok:
+                raise UserError(f"sim_node parameter {name} = {value!r} is out of range")
+        self.pubs = {}
+        for topic, type_name in streams.published_topics().items():
+            qos = common.run_info_qos() if topic == topics.RUN_INFO else common.stream_qos()
+            self.pubs[topic] = node.create_publisher(message_class(type_name), topic, qos)
+        self.published = 0
+        self.sim_s = 0.0
+        self.wall_s = 0.0
+
+    def _publish(self, msg) -> None:
+        pub = self.pubs[msg.topic]
+        while True:
+            try:
+                pub.publish(msg.data)
+                break
+            except Exception as exc:  # noqa: BLE001 - a full, blocked writer times out: retry, never drop
+                if self.stop.requested:
+                    raise
+                self.log.warning(f"publish on {msg.topic} failed ({exc}); retrying")
+                time.sleep(0.01)
+        self.published += 1
+
+    def run(self) -> None:
+        from flexrobot_sim.robot import load_robot
+        from flexrobot_sim.simulate import stream
+
+        robot = load_robot(self.robot_file or None, self.overrides)
+        common.wait_for_subscribers(self.node, self.executor, self.pubs, self.wait, self.wait_timeout_s, self.stop)
+        cycles = None if self.cycles == 0 else self.cycles
+        enc = None
+        wall0 = t0 = None
+        first = last_chunk = None
+        batch: list = []
+        for chunk in stream(robot, chunk_s=self.chunk_s, cycles=cycles, rate_hz=self.rate_hz):
+            if enc is None:
+                enc = streams.SimStreamEncoder.from_result(chunk, batch_size=self.batch_size)
+                first = chunk
+                for msg in enc.run_info_messages(chunk, final=False):
+                    self._publish(msg)
+                wall0, t0 = time.monotonic(), float(chunk.t_s[0])
+                self.log.info(f"simulating {robot.name}: {len(chunk.stress_point_names)} stress points, "
+                              f"{self.rate_hz:g} Hz, real-time factor {self.rtf:g}, "
+                              f"{'endless' if cycles is None else cycles} cycle(s)")
+            last_chunk = chunk
+            for msg in enc.encode(chunk):
+                batch.append(msg)
+                if msg.topic == topics.CLOCK:       # a batch is complete: publish it at its sim time
+                    self._send(batch, msg.log_time_ns / 1e9, wall0, t0)
+                    batch = []
+            self.executor.spin_once(timeout_sec=0)
+            if self.stop.requested:
+                self.log.info(f"{self.stop.signal_name}: stopping the simulation")
+                break
+        if enc is None:
+            return
+        if not self.stop.requested:
+            for msg in enc.encode(None, final=True):
+                batch.append(msg)
+            self._send(batch, enc.t_last_s, wall0, t0)
+            t_task = getattr(last_chunk, "t_task_s", None)
+            for msg in enc.run_info_messages(last_chunk if last_chunk is not None else first, final=True,
+                                             t_task_s=enc.t_task_s if t_task is None else t_task):
+                self._publish(msg)
+        self.sim_s = (enc.t_last_s or 0.0) - t0
+        self.wall_s = time.monotonic() - wall0
+        rtf = self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
+        self.log.info(f"simulated {self.sim_s:.3f} s in {self.wall_s:.3f} s wall (real-time factor {rtf:.2f}), "
+                      f"{enc.samples_out} samples, {self.published} messages")
+
+    def _send(self, batch, t_end_s, wall0, t0) -> None:
+        if self.rtf > 0:
+            delay = wall0 + (t_end_s - t0) / self.rtf - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        for msg in batch:
+            self._publish(msg)
+
+    def wait_acked(self) -> None:
+        """Block until every subscriber acknowledged everything (reliable), so exiting loses nothing."""
+        from rclpy.duration import Duration
+
+        timeout = min(self.ack_timeout_s, 5.0) if self.stop.requested else self.ack_timeout_s
+        deadline = time.monotonic() + timeout
+        for topic, pub in self.pubs.items():
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                self.log.warning(f"not all subscribers acknowledged {topic} within {timeout:g} s")
+
+
+def main(args=None):
+    import rclpy
+
+    common.init(args)
+    stop = common.StopFlag()
+    node = rclpy.create_node("sim_node")
+    executor = common.make_executor(node)
+    code = 0
+    try:
+        sim = SimNode(node, executor, stop)
+        sim.run()
+        sim.wait_acked()
+    except UserError as exc:
+        node.get_logger().error(str(exc))
+        code = 2
+    except (ValueError, ArithmeticError, RuntimeError) as exc:     # e.g. the integrator diverged
+        node.get_logger().error(f"simulation failed: {exc}")
+        code = 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

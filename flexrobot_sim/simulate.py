@@ -1,0 +1,294 @@
+"""Load-case simulation (paper section 3.3): the PD-controlled elastic robot on its representative
+trajectory, sampled at a fixed rate, with end-effector error, section loads and root stresses.
+
+`simulate(robot)` runs the whole task (all cycles); `stream(robot)` yields consecutive chunks with
+continued state (concatenating them gives simulate()'s arrays).  The start is the static
+equilibrium under gravity at q_d(0) (simulation.static_start), so J_osc measures the motion's
+oscillation and sag, not a drop from an undeformed start.
+
+J_osc = max_t |r_E,d(t) - r_E(t)|, with r_E,d the rigid-robot end effector at q_d(t) (paper sec. 3.2).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .control import PDGains, feedforward
+from .integrate import NEWTON_FAILED, OK, IntegrationError, genalpha_coefficients, genalpha_run
+from .model import build_model, mass_and_rhs
+from .stress import LOAD_NAMES, root_loads_series, stresses
+
+
+@dataclass
+class SimResult:
+    t_s: np.ndarray
+    joint_names: list[str]
+    q_M_rad: np.ndarray
+    dq_M_rad_s: np.ndarray
+    q_A_rad: np.ndarray
+    dq_A_rad_s: np.ndarray
+    q_d_rad: np.ndarray
+    dq_d_rad_s: np.ndarray
+    ddq_d_rad_s2: np.ndarray
+    tau_motor_nm: np.ndarray
+    tau_gear_nm: np.ndarray
+    elastic_names: list[str]
+    q_e: np.ndarray
+    dq_e: np.ndarray
+    ee_desired_m: np.ndarray
+    ee_actual_m: np.ndarray
+    ee_error_m: np.ndarray
+    section_load_names: list[str]
+    section_loads: np.ndarray
+    stress_point_names: list[str]
+    sigma_pa: np.ndarray
+    tau_pa: np.ndarray
+    point_materials: dict[str, str]
+    mass_kg: float
+    J_osc_m: float
+    t_task_s: float
+    cycle_end_s: list[float]
+    robot_yaml: str
+    ddq_rad: np.ndarray | None = field(default=None, repr=False)   # (n, n_q) accelerations (extra)
+
+    def peak_stresses_pa(self) -> dict[str, tuple[float, float]]:
+        """Point -> (max |sigma|, max |tau|) in Pa."""
+        return {p: (float(np.abs(self.sigma_pa[:, i]).max(initial=0.0)),
+                    float(np.abs(self.tau_pa[:, i]).max(initial=0.0)))
+                for i, p in enumerate(self.stress_point_names)}
+
+
+class Simulator:
+    """Stateful stepper of one robot on its (periodic) load case; used by simulate() and stream()."""
+
+    def __init__(self, robot, *, rate_hz: float = 1000.0, cycles: int | None = 1):
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise ValueError(f"rate_hz = {rate_hz!r} must be a positive number")
+        self.robot = robot
+        self.model = build_model(robot)
+        self.gains = PDGains.from_robot(robot)
+        self.traj = robot.trajectory(cycles=1)
+        self.cycles = cycles
+        self.rate_hz = float(rate_hz)
+        self.substeps = robot.sim.substeps
+        self.h = 1.0 / (self.rate_hz * self.substeps)
+        self.am, self.af, self.beta, self.gamma = genalpha_coefficients(robot.sim.rho_inf)
+        self.presc = np.array([j.prescribed for j in robot.joints], dtype=np.bool_)
+        self.dynamics = robot.sim.dynamics
+        self.Kt, self.Ct = self._tangent()
+        self.t_cycle_s = float(self.traj.t_cycle_s)
+        self.t_task_s = self.t_cycle_s * (cycles if cycles is not None else 1)
+        self.n_total = None if cycles is None else int(math.ceil(self.t_task_s * self.rate_hz - 1e-9)) + 1
+        self.k_out = 0           # index of the next sample to emit
+        self.robot_yaml = robot.to_yaml()
+        self._state = None
+
+    # -- set-up -----------------------------------------------------------------------------
+    def _tangent(self):
+        """Constant stiffness and damping of the iteration matrix (gears, PD, K_el, D_el)."""
+        D = self.model.data
+        nj, n = D.nj, D.n
+        K = np.zeros((n, n))
+        C = np.zeros((n, n))
+        for j in range(nj):
+            for (a, b, s) in ((j, j, 1), (nj + j, nj + j, 1), (j, nj + j, -1), (nj + j, j, -1)):
+                K[a, b] += s * D.c[j]
+                C[a, b] += s * D.d[j]
+            K[j, j] += self.gains.kp[j]
+            C[j, j] += self.gains.kd[j]
+        K[2 * nj:, 2 * nj:] = D.K_el
+        C[2 * nj:, 2 * nj:] = D.D_el
+        return K, C
+
+    def _stepper(self):
+        """The generalized-alpha stepper of the chosen forward dynamics (simulation.dynamics):
+        the direct form here, or the O(n) recursion of subsystem_dynamics (same signature)."""
+        if self.dynamics == "direct":
+            return genalpha_run
+        from .subsystem_dynamics import select_forward_dynamics
+
+        return select_forward_dynamics(self.model, self.dynamics).genalpha_run
+
+    def desired(self, t_s):
+        """q_d, dq_d, ddq_d at times t_s (n,) -> each (n, nj); the cycle repeats with period t_cycle."""
+        t = np.asarray(t_s, float)
+        tm = np.mod(t, self.t_cycle_s)
+        return self.traj.sample(tm)
+
+    def static_equilibrium(self, q_d) -> np.ndarray:
+        """State q with dq = 0 in equilibrium under gravity and the PD law holding q_d (motors
+        pulled by kp, gravity feed-forward), found by Newton with a finite-difference Jacobian."""
+        from scipy.optimize import root
+
+        D = self.model.data
+        nj = D.nj
+        ff = feedforward(self.model, self.gains, q_d[None, :])[0]
+        free = np.ones(D.n, bool)
+        free[:nj][self.presc] = False
+        free[nj:2 * nj][self.presc] = False
+        q0 = self.model.rigid_state(q_d)
+        zeros = np.zeros(D.n)
+
+        def residual(x):
+            q = q0.copy()
+            q[free] = x
+            tau = np.clip(self.gains.kp * (q_d - q[:nj]) + ff, -self.gains.tau_max, self.gains.tau_max)
+            _, rhs = mass_and_rhs(q, zeros, tau, D)
+            return rhs[free]
+
+        # Newton with the constant tangent (gears, PD, K_el): converges in a few cheap steps, the
+        # neglected gravity stiffness only slows it down; scipy's root as the fallback
+        K = self.Kt[np.ix_(free, free)]
+        x = q0[free].copy()
+        r0 = residual(x)
+        scale = max(1.0, float(np.abs(r0).max()))
+        for _ in range(60):
+            r = residual(x)
+            if np.abs(r).max() <= 1e-11 * scale:
+                break
+            x = x + np.linalg.solve(K, r)
+        else:
+            sol = root(residual, x, method="hybr", options={"xtol": 1e-13})
+            if np.abs(residual(sol.x)).max() > 1e-8 * scale:
+                raise IntegrationError(f"no static equilibrium at the start pose q_d(0) = {q_d.tolist()} rad: "
+                                       f"{sol.message}")
+            x = sol.x
+        q = q0.copy()
+        q[free] = x
+        return q
+
+    def initial_state(self):
+        D = self.model.data
+        qd, dqd, ddqd = (x[0] for x in self.desired(np.array([0.0])))
+        if self.robot.sim.static_start:
+            q = self.static_equilibrium(qd)
+        else:
+            q = self.model.rigid_state(qd)
+        v = np.zeros(D.n)
+        v[:D.nj] = dqd
+        v[D.nj:2 * D.nj] = dqd
+        ff = feedforward(self.model, self.gains, qd[None, :])[0]
+        from .integrate import first_order_rhs
+
+        y = np.concatenate([q, v])
+        acc = first_order_rhs(y, qd, dqd, ddqd, ff, self.gains.kp, self.gains.kd, self.gains.tau_max,
+                              self.presc, D)[D.n:]
+        return q, v, acc.copy(), acc.copy()
+
+    # -- stepping ---------------------------------------------------------------------------
+    def advance(self, n_samples: int):
+        """Next n_samples output samples: (t, Q, V, ACC, TAU, QD, DQD, DDQD)."""
+        D = self.model.data
+        rate = self.rate_hz
+        if self.n_total is not None:
+            n_samples = min(n_samples, self.n_total - self.k_out)
+        if n_samples <= 0:
+            return None
+        k0 = self.k_out
+        t_out = (k0 + np.arange(n_samples)) / rate
+        Q, V, ACC, TAU = (np.zeros((n_samples, D.n)), np.zeros((n_samples, D.n)),
+                          np.zeros((n_samples, D.n)), np.zeros((n_samples, D.nj)))
+        start = 0
+        if self._state is None:
+            q, v, a, acc = self.initial_state()
+            Q[0], V[0], ACC[0] = q, v, acc
+            qd0, dqd0, _ = (x[0] for x in self.desired(np.array([0.0])))
+            ff0 = feedforward(self.model, self.gains, qd0[None, :])[0]
+            TAU[0] = np.clip(self.gains.kp * (qd0 - q[:D.nj]) + self.gains.kd * (dqd0 - v[:D.nj]) + ff0,
+                             -self.gains.tau_max, self.gains.tau_max)
+            self._state = (q, v, a, acc)
+            start = 1
+        n_new = n_samples - start
+        if n_new > 0:
+            q, v, a, acc = self._state
+            ns = n_new * self.substeps
+            # step times t_{k+1} of the integrator grid
+            t_last = (k0 + start - 1) / rate
+            # step times from integer step indices, so that chunked runs see identical times
+            k_steps = (k0 + start - 1) * self.substeps + np.arange(ns) + 1
+            t_steps = k_steps / (rate * self.substeps)
+            QD, DQD, DDQD = self.desired(t_steps)
+            FF = feedforward(self.model, self.gains, QD)
+            sim = self.robot.sim
+            out = self._stepper()(D, q, v, a, acc, self.h, ns, self.substeps, np.ascontiguousarray(QD),
+                               np.ascontiguousarray(DQD), np.ascontiguousarray(DDQD), np.ascontiguousarray(FF),
+                               self.gains.kp, self.gains.kd, self.gains.tau_max, self.presc, self.Kt, self.Ct,
+                               self.am, self.af, self.beta, self.gamma, sim.newton_tol, sim.max_newton)
+            Qn, Vn, An, Tn, q, v, a, acc, status, k_fail, worst = out
+            if status != OK:
+                t_fail = t_last + (k_fail + 1) * self.h
+                names = self.model.coordinate_names()
+                what = "Newton did not converge" if status == NEWTON_FAILED else "state is not finite"
+                raise IntegrationError(
+                    f"integrator failed at t = {t_fail:.6f} s ({what}, step {self.h:g} s): "
+                    f"diverging state {names[worst]} = {q[worst]:.6g}")
+            Q[start:], V[start:], ACC[start:], TAU[start:] = Qn, Vn, An, Tn
+            self._state = (q, v, a, acc)
+        self.k_out += n_samples
+        QD, DQD, DDQD = self.desired(t_out)
+        return t_out, Q, V, ACC, TAU, QD, DQD, DDQD
+
+    def result(self, raw, *, t_task_s: float, cycle_end_s: list[float]) -> SimResult:
+        """Assemble a SimResult from advance()'s arrays (EE, section loads, stresses)."""
+        t, Q, V, ACC, TAU, QD, DQD, DDQD = raw
+        m = self.model
+        D = m.data
+        nj = D.nj
+        if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(V))):
+            bad = int(np.argwhere(~np.isfinite(Q).all(axis=1) | ~np.isfinite(V).all(axis=1))[0, 0])
+            raise IntegrationError(f"non-finite state at t = {t[bad]:.6f} s")
+        q_rigid = np.zeros_like(Q)
+        q_rigid[:, nj:2 * nj] = QD
+        ee_d = m.end_effector_series(q_rigid)
+        ee_a = m.end_effector_series(Q)
+        err = ee_d - ee_a
+        loads = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V), np.ascontiguousarray(ACC), D)
+        names, sig, tau, mats = stresses(self.robot, loads)
+        load_names = [f"{lk.name}.root.{c}" for lk in self.robot.links for c in LOAD_NAMES]
+        tau_gear = D.c * (Q[:, :nj] - Q[:, nj:2 * nj]) + D.d * (V[:, :nj] - V[:, nj:2 * nj])
+        josc = float(np.linalg.norm(err, axis=1).max(initial=0.0))
+        return SimResult(
+            t_s=t, joint_names=list(m.joint_names),
+            q_M_rad=Q[:, :nj].copy(), dq_M_rad_s=V[:, :nj].copy(),
+            q_A_rad=Q[:, nj:2 * nj].copy(), dq_A_rad_s=V[:, nj:2 * nj].copy(),
+            q_d_rad=QD, dq_d_rad_s=DQD, ddq_d_rad_s2=DDQD, tau_motor_nm=TAU, tau_gear_nm=tau_gear,
+            elastic_names=list(m.elastic_names), q_e=Q[:, 2 * nj:].copy(), dq_e=V[:, 2 * nj:].copy(),
+            ee_desired_m=ee_d, ee_actual_m=ee_a, ee_error_m=err,
+            section_load_names=load_names, section_loads=loads.reshape(len(t), -1),
+            stress_point_names=names, sigma_pa=sig, tau_pa=tau, point_materials=mats,
+            mass_kg=float(self.robot.mass_kg), J_osc_m=josc, t_task_s=float(t_task_s),
+            cycle_end_s=list(cycle_end_s), robot_yaml=self.robot_yaml, ddq_rad=ACC)
+
+
+def simulate(robot, *, cycles: int = 1, rate_hz: float = 1000.0) -> SimResult:
+    """Simulate the whole task: `cycles` repetitions of the load-case cycle, samples at rate_hz
+    from t = 0 to the end of the task (inclusive)."""
+    if isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 1:
+        raise ValueError(f"cycles = {cycles!r} must be an integer >= 1")
+    sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles)
+    raw = sim.advance(sim.n_total)
+    ends = [(c + 1) * sim.t_cycle_s for c in range(cycles)]
+    return sim.result(raw, t_task_s=sim.t_task_s, cycle_end_s=ends)
+
+
+def stream(robot, *, chunk_s: float = 0.1, cycles: int | None = None, rate_hz: float = 1000.0
+           ) -> Iterator[SimResult]:
+    """Consecutive chunks of about chunk_s each (cycles=None: forever).  Each chunk is a SimResult
+    of its samples; J_osc_m is the chunk's maximum, cycle_end_s the cycle ends inside the chunk,
+    t_task_s the task duration (one cycle when endless)."""
+    sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles)
+    per = max(1, int(round(chunk_s * sim.rate_hz)))
+    while True:
+        raw = sim.advance(per)
+        if raw is None:
+            return
+        t = raw[0]
+        lo, hi = t[0], t[-1] + 1.0 / sim.rate_hz        # the chunk owns [lo, hi)
+        first = int(math.floor(lo / sim.t_cycle_s))
+        ends = [(c + 1) * sim.t_cycle_s for c in range(max(first - 1, 0), int(hi / sim.t_cycle_s) + 1)]
+        ends = [e for e in ends if lo <= e < hi and (cycles is None or e <= sim.t_task_s * (1 + 1e-12))]
+        yield sim.result(raw, t_task_s=sim.t_task_s, cycle_end_s=ends)

@@ -1,0 +1,779 @@
+"""O(n) forward dynamics of the elastic chain in subsystem representation (paper sec. 3.3, ref. [4]:
+Bremer, "Elastic Multibody Dynamics: A Direct Ritz Approach", Springer 2008, the recursive solution
+for chains of subsystems; for rigid bodies it reduces to the articulated-body algorithm,
+Featherstone, "Rigid Body Dynamics Algorithms", Springer 2008).
+
+Subsystem j = motor-gearbox unit j (q_M,j, q_A,j) + its housing + the elastic link it carries
+(Ritz coordinates q_e,j), described in its own reference frame O_j (the joint frame, which turns by
+q_A,j about the axis u_j); the next subsystem is attached at the deformed link tip.  The mass
+elements and their kinematics are exactly those of kinematics.chain (housings, Gauss slices with
+foreshortening and Cardan slice rotations, payload), so this solves the same equations as the direct
+form model.mass_and_rhs, M(q) ddq = Q - h(q, dq), to round-off, with cost linear in the number of
+subsystems instead of the direct form's O(n^2) Jacobians and O(n^3) factorisation.
+
+Spatial vectors are world components: motions A = (a, alpha) of a reference point, forces
+F = (f, n) about it; the shift to a point displaced by d is X(d) A = (a + alpha x d, alpha),
+X(d)^T F = (f, n + d x f).  Per subsystem (frame O_j; A_O its acceleration, ddq_e its Ritz accelerations):
+
+    slices, tip:  A_k = X(c_k) A_O + Psi_k ddq_e + zeta_k        (zeta_k: velocity and centripetal terms)
+    F_O = M_rr A_O + M_re ddq_e + b_r,     M_re^T A_O + M_ee ddq_e + b_e = Q_e
+    M_rr = sum_k X_k^T M_k X_k + X_t^T P_t X_t,  M_re = sum_k X_k^T M_k Psi_k + X_t^T P_t Psi_t,
+    M_ee = sum_k Psi_k^T M_k Psi_k + Psi_t^T P_t Psi_t            (P_t, beta_t: articulated child at the tip)
+
+1. forward kinematics pass: frame poses, angular velocities, the local blocks of every subsystem;
+2. backward pass: the child's articulated inertia enters through the tip, the elastic coordinates are
+   condensed locally, ddq_e = -M_ee^{-1} (M_re^T A_O + b_e - Q_e), giving
+   P_O = M_rr - M_re M_ee^{-1} M_re^T, beta_O = b_r - M_re M_ee^{-1} (b_e - Q_e); the joint then
+   projects out q_A (with the motor q_M, coupled through the gear, condensed onto it):
+   P_parent += X^T (P_O - P_O s s^T P_O / (s^T P_O s + k_A)) X,   s = (0, u_j)
+   (k_A: the motor's block condensed onto q_A, zero in plain forward dynamics);
+3. forward pass: ddq_A, ddq_M, ddq_e and the tip acceleration, subsystem by subsystem.
+
+The same recursion solves (M(q) + S) y = Q - h for any additional subsystem-local matrix S (gear
+coupling of (q_M, q_A), the motor's PD gains, the link's K_el and D_el): that is the iteration matrix
+of the implicit integrator, so `genalpha_run` below does each Newton iteration in O(n) without
+forming or factorising M.  `select_forward_dynamics` picks between this and the direct form.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from flexrobot_fatigue.errors import UserError
+
+from . import integrate
+from . import model as direct_model
+from .integrate import NEWTON_FAILED, NOT_FINITE, OK, control_torque
+from .kinematics import _link_point, _matmul3, _matvec
+
+CHOICES = ("auto", "direct", "recursive")
+# Measured with benchmarks/dynamics_bench.py (2 cores, shapes (3, 3, 2) per link): at 1 link both
+# paths are within +-10 %, from 2 links on the recursion is faster per forward-dynamics evaluation
+# and per integrator step (1.1-1.3x at 2 links, ~2-3x at 5, 5-20x at 10, 14-100x at 20).
+CROSSOVER_LINKS = 2
+
+
+# ----------------------------------------------------------------------------- spatial algebra
+@njit(cache=True)
+def _rot_axis_into(axis, angle, R):
+    """kinematics._rot_axis (Rodrigues) written into R: same arithmetic, no allocation."""
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = axis[0], axis[1], axis[2]
+    C = 1.0 - c
+    R[0, 0] = c + x * x * C
+    R[0, 1] = x * y * C - z * s
+    R[0, 2] = x * z * C + y * s
+    R[1, 0] = y * x * C + z * s
+    R[1, 1] = c + y * y * C
+    R[1, 2] = y * z * C - x * s
+    R[2, 0] = z * x * C - y * s
+    R[2, 1] = z * y * C + x * s
+    R[2, 2] = c + z * z * C
+
+
+@njit(cache=True)
+def _shift_inertia_add(P, d, out):
+    """out += X(d)^T P X(d) (P: 6x6 articulated inertia at the displaced point, d: displacement)."""
+    # row i of P X is X^T applied to row i of P: (p, p' + d x p)
+    PX = np.empty((6, 6))
+    for i in range(6):
+        a0, a1, a2 = P[i, 0], P[i, 1], P[i, 2]
+        PX[i, 0] = a0
+        PX[i, 1] = a1
+        PX[i, 2] = a2
+        PX[i, 3] = P[i, 3] + d[1] * a2 - d[2] * a1
+        PX[i, 4] = P[i, 4] + d[2] * a0 - d[0] * a2
+        PX[i, 5] = P[i, 5] + d[0] * a1 - d[1] * a0
+    for j in range(6):
+        f0, f1, f2 = PX[0, j], PX[1, j], PX[2, j]
+        out[0, j] += f0
+        out[1, j] += f1
+        out[2, j] += f2
+        out[3, j] += PX[3, j] + d[1] * f2 - d[2] * f1
+        out[4, j] += PX[4, j] + d[2] * f0 - d[0] * f2
+        out[5, j] += PX[5, j] + d[0] * f1 - d[1] * f0
+
+
+@njit(cache=True)
+def _shift_force_add(F, d, out):
+    """out += X(d)^T F = (f, n + d x f)."""
+    out[0] += F[0]
+    out[1] += F[1]
+    out[2] += F[2]
+    out[3] += F[3] + d[1] * F[2] - d[2] * F[1]
+    out[4] += F[4] + d[2] * F[0] - d[0] * F[2]
+    out[5] += F[5] + d[0] * F[1] - d[1] * F[0]
+
+
+@njit(cache=True)
+def _shift_motion(A, d, out):
+    """out = X(d) A = (a + alpha x d, alpha)."""
+    out[0] = A[0] + A[4] * d[2] - A[5] * d[1]
+    out[1] = A[1] + A[5] * d[0] - A[3] * d[2]
+    out[2] = A[2] + A[3] * d[1] - A[4] * d[0]
+    out[3] = A[3]
+    out[4] = A[4]
+    out[5] = A[5]
+
+
+@njit(cache=True)
+def _add_body(m, c, I, w, zT, zR, g, P, b):
+    """A mass element (mass m, world inertia I about its COG at offset c from the reference point,
+    angular velocity w, COG bias accelerations zT, zR at zero reference acceleration):
+    P += X(c)^T diag(m, I) X(c),  b += X(c)^T F  with the COG force F = (m (zT - g), I zR + w x I w),
+    which is returned (f0, f1, f2, n0, n1, n2)."""
+    P[0, 0] += m
+    P[1, 1] += m
+    P[2, 2] += m
+    mc0, mc1, mc2 = m * c[0], m * c[1], m * c[2]
+    # off-diagonal blocks: P[0:3, 3:6] = -m [c]x, P[3:6, 0:3] = m [c]x
+    P[0, 4] += mc2
+    P[0, 5] -= mc1
+    P[1, 3] -= mc2
+    P[1, 5] += mc0
+    P[2, 3] += mc1
+    P[2, 4] -= mc0
+    P[4, 0] += mc2
+    P[5, 0] -= mc1
+    P[3, 1] -= mc2
+    P[5, 1] += mc0
+    P[3, 2] += mc1
+    P[4, 2] -= mc0
+    # I - m [c]x [c]x = I + m (|c|^2 1 - c c^T)
+    cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    for i in range(3):
+        for k in range(3):
+            P[3 + i, 3 + k] += I[i, k] - m * c[i] * c[k]
+        P[3 + i, 3 + i] += m * cc
+    f0 = m * (zT[0] - g[0])
+    f1 = m * (zT[1] - g[1])
+    f2 = m * (zT[2] - g[2])
+    Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
+    Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
+    Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
+    n0 = I[0, 0] * zR[0] + I[0, 1] * zR[1] + I[0, 2] * zR[2] + w[1] * Iw2 - w[2] * Iw1
+    n1 = I[1, 0] * zR[0] + I[1, 1] * zR[1] + I[1, 2] * zR[2] + w[2] * Iw0 - w[0] * Iw2
+    n2 = I[2, 0] * zR[0] + I[2, 1] * zR[1] + I[2, 2] * zR[2] + w[0] * Iw1 - w[1] * Iw0
+    b[0] += f0
+    b[1] += f1
+    b[2] += f2
+    b[3] += n0 + c[1] * f2 - c[2] * f1
+    b[4] += n1 + c[2] * f0 - c[0] * f2
+    b[5] += n2 + c[0] * f1 - c[1] * f0
+    return f0, f1, f2, n0, n1, n2
+
+
+@njit(cache=True)
+def _add_elastic_coupling(m, c, I, JT, JR, ne, f0, f1, f2, n0, n1, n2, Mre, Mee, be, MP):
+    """Coupling of a slice with its link's Ritz coordinates (JT, JR: COG velocity and angular
+    velocity per dq_e): M_re += X(c)^T diag(m, I) Psi, M_ee += Psi^T diag(m, I) Psi, b_e += Psi^T F.
+    MP: scratch (6, >= ne)."""
+    for i in range(ne):
+        t0, t1, t2 = m * JT[0, i], m * JT[1, i], m * JT[2, i]
+        r0 = I[0, 0] * JR[0, i] + I[0, 1] * JR[1, i] + I[0, 2] * JR[2, i]
+        r1 = I[1, 0] * JR[0, i] + I[1, 1] * JR[1, i] + I[1, 2] * JR[2, i]
+        r2 = I[2, 0] * JR[0, i] + I[2, 1] * JR[1, i] + I[2, 2] * JR[2, i]
+        MP[0, i] = t0
+        MP[1, i] = t1
+        MP[2, i] = t2
+        MP[3, i] = r0
+        MP[4, i] = r1
+        MP[5, i] = r2
+        Mre[0, i] += t0
+        Mre[1, i] += t1
+        Mre[2, i] += t2
+        Mre[3, i] += r0 + c[1] * t2 - c[2] * t1
+        Mre[4, i] += r1 + c[2] * t0 - c[0] * t2
+        Mre[5, i] += r2 + c[0] * t1 - c[1] * t0
+        be[i] += JT[0, i] * f0 + JT[1, i] * f1 + JT[2, i] * f2 + JR[0, i] * n0 + JR[1, i] * n1 + JR[2, i] * n2
+    for i in range(ne):
+        for k in range(i, ne):
+            acc = (JT[0, i] * MP[0, k] + JT[1, i] * MP[1, k] + JT[2, i] * MP[2, k]
+                   + JR[0, i] * MP[3, k] + JR[1, i] * MP[4, k] + JR[2, i] * MP[5, k])
+            Mee[i, k] += acc
+            if k != i:
+                Mee[k, i] += acc
+
+
+@njit(cache=True)
+def _cholesky(A, n):
+    """In-place lower Cholesky factor of the leading n x n block; False if not positive definite."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > 0.0:
+            return False
+        s = math.sqrt(s)
+        A[j, j] = s
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / s
+    return True
+
+
+@njit(cache=True)
+def _cholesky_solve(L, n, x):
+    """x <- (L L^T)^{-1} x in place (leading n entries)."""
+    for i in range(n):
+        t = x[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = x[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * x[k]
+        x[i] = t / L[i, i]
+
+
+# ----------------------------------------------------------------------------- the recursion
+@njit(cache=True)
+def generalized_forces(q, dq, tau_motor, D):
+    """Applied generalized forces Q (n,): Q_M = tau - tau_gear, Q_A = tau_gear, Q_e = -K_el q_e - D_el dq_e
+    (model.py's rhs + h), with the block-diagonal K_el, D_el applied link by link (O(n))."""
+    nj = D.nj
+    Q = np.zeros(D.n)
+    for j in range(nj):
+        tg = D.c[j] * (q[j] - q[nj + j]) + D.d[j] * (dq[j] - dq[nj + j])
+        Q[j] = tau_motor[j] - tg
+        Q[nj + j] = tg
+    base = 2 * nj
+    for lk in range(D.l_L.size):
+        e0 = D.l_e0[lk]
+        ne = D.l_ne[lk]
+        for i in range(ne):
+            acc = 0.0
+            for k in range(ne):
+                acc -= D.K_el[e0 + i, e0 + k] * q[base + e0 + k] + D.D_el[e0 + i, e0 + k] * dq[base + e0 + k]
+            Q[base + e0 + i] = acc
+    return Q
+
+
+@njit(cache=True)
+def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
+    """y (n,) with (M(q) + S) y = Q - h(q, dq), in O(n) by the subsystem recursion (module doc).
+
+    Q: generalized forces (n,).  S: subsystem-local additions, per joint the symmetric block
+    [[m_M - J_M i_G^2, s_MA], [s_MA, s_AA]] on (q_M,j, q_A,j) (m_M: total q_M diagonal, rotor included),
+    per link ce D_el + ke K_el on its Ritz coordinates.  presc[j]: joint j follows the given
+    accelerations y_p (q_M,j and q_A,j entries), its two equations are dropped (integrate.py's free set).
+    Raises no exception: a non-positive-definite pivot gives NaN entries.
+    """
+    nj = D.nj
+    n = D.n
+    E = D.l_G.shape[3]
+    g = D.g
+    Mrr = np.zeros((nj, 6, 6))
+    Mre = np.zeros((nj, 6, E))
+    Mee = np.zeros((nj, E, E))
+    br = np.zeros((nj, 6))
+    be = np.zeros((nj, E))
+    Pt = np.zeros((nj, 6, E))           # tip point velocity and angular velocity per dq_e
+    zt = np.zeros((nj, 6))              # tip bias acceleration (zero frame acceleration)
+    dtip = np.zeros((nj, 3))            # tip point - O_j
+    doff = np.zeros((nj, 3))            # O_j - previous end point
+    zj = np.zeros((nj, 6))              # bias acceleration of O_j (zero parent acceleration, no ddq_A)
+    ax = np.zeros((nj, 3))              # joint axis u_j (world)
+    Pend = np.zeros((nj, 6, 6))         # articulated inertia of everything beyond subsystem j, at its end point
+    bend = np.zeros((nj, 6))
+    Kc = np.zeros((nj, E, 6))           # M_ee^{-1} M_re^T
+    kc = np.zeros((nj, E))              # M_ee^{-1} (b_e - Q_e)
+    Ph = np.zeros((nj, 6, 6))           # condensed subsystem inertia at O_j
+    bh = np.zeros((nj, 6))
+    Dj = np.zeros(nj)
+    Qt = np.zeros(nj)
+    y = np.zeros(n)
+    fail = False
+
+    # --- 1. kinematics and the local blocks
+    S = np.zeros((7, max(E, 3)))
+    JT = np.zeros((3, E))
+    JR = np.zeros((3, E))
+    dumJ = np.zeros((3, 1))
+    zero3 = np.zeros(3)
+    qv = np.zeros(E)
+    dqv = np.zeros(E)
+    tmp = np.zeros((3, 3))
+    Ib = np.zeros((3, 3))
+    Ab = np.zeros((3, 3))
+    ob_r = np.zeros(3)
+    ob_w = np.zeros(3)
+    ob_aT = np.zeros(3)
+    ob_aR = np.zeros(3)
+    u = np.zeros(3)
+    c = np.zeros(3)
+    zT = np.zeros(3)
+    r = np.zeros(3)
+    A = np.eye(3)
+    w = np.zeros(3)
+    Aj = np.zeros((3, 3))
+    Rq = np.zeros((3, 3))
+    MP = np.zeros((6, E))
+    lv = np.zeros(3)
+    root = np.zeros(3)
+    aT0 = np.zeros(3)
+    for j in range(nj):
+        qa = q[nj + j]
+        dqa = dq[nj + j]
+        _matvec(A, D.j_off[j], c)
+        for k in range(3):
+            doff[j, k] = c[k]
+        c0 = w[1] * c[2] - w[2] * c[1]
+        c1 = w[2] * c[0] - w[0] * c[2]
+        c2 = w[0] * c[1] - w[1] * c[0]
+        zj[j, 0] = w[1] * c2 - w[2] * c1
+        zj[j, 1] = w[2] * c0 - w[0] * c2
+        zj[j, 2] = w[0] * c1 - w[1] * c0
+        rO0, rO1, rO2 = r[0] + c[0], r[1] + c[1], r[2] + c[2]
+        _matmul3(A, D.j_R[j], tmp)
+        _matvec(tmp, D.j_axis[j], u)
+        for k in range(3):
+            ax[j, k] = u[k]
+        zj[j, 3] = (w[1] * u[2] - w[2] * u[1]) * dqa
+        zj[j, 4] = (w[2] * u[0] - w[0] * u[2]) * dqa
+        zj[j, 5] = (w[0] * u[1] - w[1] * u[0]) * dqa
+        for k in range(3):
+            w[k] += u[k] * dqa
+        _rot_axis_into(D.j_axis[j], qa, Rq)
+        _matmul3(tmp, Rq, Aj)
+        # housing j, rigid in the joint frame
+        _matvec(Aj, D.h_c[j], c)
+        _matmul3(Aj, D.h_I[j], tmp)
+        _matmul3(tmp, Aj.T, Ib)
+        c0 = w[1] * c[2] - w[2] * c[1]
+        c1 = w[2] * c[0] - w[0] * c[2]
+        c2 = w[0] * c[1] - w[1] * c[0]
+        zT[0] = w[1] * c2 - w[2] * c1
+        zT[1] = w[2] * c0 - w[0] * c2
+        zT[2] = w[0] * c1 - w[1] * c0
+        _add_body(D.h_m[j], c, Ib, w, zT, zero3, g, Mrr[j], br[j])
+        lk = D.j_link[j]
+        if lk >= 0:
+            # link root: rigid offset l in the joint frame; its bias at zero A_O is w x (w x l)
+            _matvec(Aj, D.l_off[lk], lv)
+            root[0], root[1], root[2] = rO0 + lv[0], rO1 + lv[1], rO2 + lv[2]
+            c0 = w[1] * lv[2] - w[2] * lv[1]
+            c1 = w[2] * lv[0] - w[0] * lv[2]
+            c2 = w[0] * lv[1] - w[1] * lv[0]
+            aT0[0], aT0[1], aT0[2] = w[1] * c2 - w[2] * c1, w[2] * c0 - w[0] * c2, w[0] * c1 - w[1] * c0
+            e0 = D.l_e0[lk]
+            ne = D.l_ne[lk]
+            qs = qv[:ne]
+            dqs = dqv[:ne]
+            for i in range(ne):
+                qs[i] = q[2 * nj + e0 + i]
+                dqs[i] = dq[2 * nj + e0 + i]
+            JTs = JT[:, :ne]
+            JRs = JR[:, :ne]
+            for k in range(D.l_np[lk]):
+                JTs[:, :] = 0.0
+                JRs[:, :] = 0.0
+                _link_point(root, Aj, w, dumJ, dumJ, aT0, zero3, qs, dqs, 0, 0, D.l_xi[lk, k],
+                            D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k],
+                            ob_r, Ab, ob_w, JTs, JRs, ob_aT, ob_aR, S)
+                Ik = D.l_I[lk, k]
+                for a in range(3):
+                    for b in range(3):
+                        Ib[a, b] = Ab[a, 0] * Ik[0] * Ab[b, 0] + Ab[a, 1] * Ik[1] * Ab[b, 1] \
+                            + Ab[a, 2] * Ik[2] * Ab[b, 2]
+                c[0] = ob_r[0] - rO0
+                c[1] = ob_r[1] - rO1
+                c[2] = ob_r[2] - rO2
+                mk = D.l_m[lk, k]
+                f0, f1, f2, n0, n1, n2 = _add_body(mk, c, Ib, ob_w, ob_aT, ob_aR, g, Mrr[j], br[j])
+                _add_elastic_coupling(mk, c, Ib, JTs, JRs, ne, f0, f1, f2, n0, n1, n2, Mre[j], Mee[j], be[j], MP)
+            JTs[:, :] = 0.0
+            JRs[:, :] = 0.0
+            _link_point(root, Aj, w, dumJ, dumJ, aT0, zero3, qs, dqs, 0, 0, D.l_L[lk],
+                        D.t_G[lk], D.t_Phi[lk], D.t_H[lk], ob_r, Ab, ob_w, JTs, JRs, ob_aT, ob_aR, S)
+            for i in range(ne):
+                for k in range(3):
+                    Pt[j, k, i] = JTs[k, i]
+                    Pt[j, 3 + k, i] = JRs[k, i]
+            for k in range(3):
+                zt[j, k] = ob_aT[k]
+                zt[j, 3 + k] = ob_aR[k]
+            dtip[j, 0] = ob_r[0] - rO0
+            dtip[j, 1] = ob_r[1] - rO1
+            dtip[j, 2] = ob_r[2] - rO2
+            # elastic forces and the local shift of the Ritz block
+            for i in range(ne):
+                be[j, i] -= Q[2 * nj + e0 + i]
+                for k in range(ne):
+                    Mee[j, i, k] += ce * D.D_el[e0 + i, e0 + k] + ke * D.K_el[e0 + i, e0 + k]
+            r[:] = ob_r
+            A[:, :] = Ab
+            w[:] = ob_w
+        else:
+            r[0], r[1], r[2] = rO0, rO1, rO2
+            A[:, :] = Aj
+    # payload, rigid in the last end frame
+    _matvec(A, D.p_c, c)
+    _matmul3(A, D.p_I, tmp)
+    _matmul3(tmp, A.T, Ib)
+    c0 = w[1] * c[2] - w[2] * c[1]
+    c1 = w[2] * c[0] - w[0] * c[2]
+    c2 = w[0] * c[1] - w[1] * c[0]
+    zT[0] = w[1] * c2 - w[2] * c1
+    zT[1] = w[2] * c0 - w[0] * c2
+    zT[2] = w[0] * c1 - w[1] * c0
+    _add_body(D.p_m, c, Ib, w, zT, zero3, g, Pend[nj - 1], bend[nj - 1])
+
+    # --- 2. backward pass: condense each subsystem onto its parent
+    PP = np.zeros((6, E))
+    fb = np.zeros(6)
+    Pa = np.zeros((6, 6))
+    ba = np.zeros(6)
+    Ps = np.zeros(6)
+    Pc = np.zeros(6)
+    for j in range(nj - 1, -1, -1):
+        lk = D.j_link[j]
+        Mj = Mrr[j]
+        bj = br[j]
+        if lk >= 0:
+            ne = D.l_ne[lk]
+            d = dtip[j]
+            P = Pend[j]
+            _shift_inertia_add(P, d, Mj)
+            for a in range(6):
+                acc = bend[j, a]
+                for b in range(6):
+                    acc += P[a, b] * zt[j, b]
+                fb[a] = acc
+            _shift_force_add(fb, d, bj)
+            for a in range(6):
+                for i in range(ne):
+                    acc = 0.0
+                    for b in range(6):
+                        acc += P[a, b] * Pt[j, b, i]
+                    PP[a, i] = acc
+            Me = Mee[j]
+            for i in range(ne):
+                # X(d)^T (P Psi_t) column i
+                Mre[j, 0, i] += PP[0, i]
+                Mre[j, 1, i] += PP[1, i]
+                Mre[j, 2, i] += PP[2, i]
+                Mre[j, 3, i] += PP[3, i] + d[1] * PP[2, i] - d[2] * PP[1, i]
+                Mre[j, 4, i] += PP[4, i] + d[2] * PP[0, i] - d[0] * PP[2, i]
+                Mre[j, 5, i] += PP[5, i] + d[0] * PP[1, i] - d[1] * PP[0, i]
+                acc = 0.0
+                for a in range(6):
+                    acc += Pt[j, a, i] * fb[a]
+                be[j, i] += acc
+                for k in range(ne):
+                    acc = 0.0
+                    for a in range(6):
+                        acc += Pt[j, a, i] * PP[a, k]
+                    Me[i, k] += acc
+            # condense the Ritz coordinates: Kc = M_ee^{-1} M_re^T, kc = M_ee^{-1} (b_e - Q_e)
+            if not _cholesky(Me, ne):
+                fail = True
+            for a in range(6):
+                col = Kc[j, :ne, a]
+                for i in range(ne):
+                    col[i] = Mre[j, a, i]
+                _cholesky_solve(Me, ne, col)
+            kcol = kc[j, :ne]
+            for i in range(ne):
+                kcol[i] = be[j, i]
+            _cholesky_solve(Me, ne, kcol)
+            for a in range(6):
+                acc = bj[a]
+                for i in range(ne):
+                    acc -= Mre[j, a, i] * kcol[i]
+                bh[j, a] = acc
+                for b in range(6):
+                    acc = Mj[a, b]
+                    for i in range(ne):
+                        acc -= Mre[j, a, i] * Kc[j, i, b]
+                    Ph[j, a, b] = acc
+        else:
+            for a in range(6):
+                bh[j, a] = bj[a] + bend[j, a]
+                for b in range(6):
+                    Ph[j, a, b] = Mj[a, b] + Pend[j, a, b]
+        # the joint: s = (0, u); the motor is condensed onto q_A through the gear block
+        Phj = Ph[j]
+        for a in range(6):
+            Ps[a] = Phj[a, 3] * ax[j, 0] + Phj[a, 4] * ax[j, 1] + Phj[a, 5] * ax[j, 2]
+            acc = bh[j, a]
+            for b in range(6):
+                acc += Phj[a, b] * zj[j, b]
+            Pc[a] = acc
+        if presc[j]:
+            yA = y_p[nj + j]
+            for a in range(6):
+                ba[a] = Pc[a] + Ps[a] * yA
+                for b in range(6):
+                    Pa[a, b] = Phj[a, b]
+        else:
+            sPs = ax[j, 0] * Ps[3] + ax[j, 1] * Ps[4] + ax[j, 2] * Ps[5]
+            Dj[j] = sPs + s_AA[j] - s_MA[j] * s_MA[j] / m_M[j]
+            Qt[j] = Q[nj + j] - s_MA[j] * Q[j] / m_M[j]
+            if not Dj[j] > 0.0:
+                fail = True
+            nu = (Qt[j] - (ax[j, 0] * Pc[3] + ax[j, 1] * Pc[4] + ax[j, 2] * Pc[5])) / Dj[j]
+            for a in range(6):
+                ba[a] = Pc[a] + Ps[a] * nu
+                for b in range(6):
+                    Pa[a, b] = Phj[a, b] - Ps[a] * Ps[b] / Dj[j]
+        if j > 0:
+            _shift_inertia_add(Pa, doff[j], Pend[j - 1])
+            _shift_force_add(ba, doff[j], bend[j - 1])
+
+    # --- 3. forward pass: accelerations
+    Ap = np.zeros(6)
+    Ao = np.zeros(6)
+    for j in range(nj):
+        _shift_motion(Ap, doff[j], Ao)
+        for a in range(6):
+            Ao[a] += zj[j, a]
+        if presc[j]:
+            yA = y_p[nj + j]
+            y[j] = y_p[j]
+        else:
+            Phj = Ph[j]
+            acc = 0.0
+            for k in range(3):
+                row = bh[j, 3 + k]
+                for b in range(6):
+                    row += Phj[3 + k, b] * Ao[b]
+                acc += ax[j, k] * row
+            yA = (Qt[j] - acc) / Dj[j]
+            y[j] = (Q[j] - s_MA[j] * yA) / m_M[j]
+        y[nj + j] = yA
+        for k in range(3):
+            Ao[3 + k] += ax[j, k] * yA
+        lk = D.j_link[j]
+        if lk >= 0:
+            e0 = D.l_e0[lk]
+            ne = D.l_ne[lk]
+            _shift_motion(Ao, dtip[j], Ap)
+            for a in range(6):
+                Ap[a] += zt[j, a]
+            for i in range(ne):
+                acc = kc[j, i]
+                for b in range(6):
+                    acc += Kc[j, i, b] * Ao[b]
+                ye = -acc
+                y[2 * nj + e0 + i] = ye
+                for a in range(6):
+                    Ap[a] += Pt[j, a, i] * ye
+        else:
+            Ap[:] = Ao
+    if fail:
+        y[:] = np.nan
+    return y
+
+
+@njit(cache=True)
+def accelerations(q, dq, tau_motor, D):
+    """Forward dynamics ddq (n,) of M(q) ddq = rhs(q, dq, tau) (model.py), by the O(n) recursion."""
+    nj = D.nj
+    Q = generalized_forces(q, dq, tau_motor, D)
+    zeros = np.zeros(nj)
+    return subsystem_solve(q, dq, D, Q, D.rotor.copy(), zeros, zeros, 0.0, 0.0,
+                           np.zeros(nj, np.bool_), np.zeros(D.n))
+
+
+# ----------------------------------------------------------------------------- implicit integration
+@njit(cache=True)
+def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
+                 presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
+    """integrate.genalpha_run with each Newton iteration done by the O(n) recursion.
+
+    Same arguments, returns and status codes.  The Newton correction dx of the acceleration solves
+    (M + gamma' C + beta' K) dx = rhs - M a with C, K the constant gear/PD/K_el/D_el tangent (built
+    here from D, kp, kd: the same matrices as the simulator's Kt, Ct, which are therefore unused);
+    since that matrix is M plus subsystem-local blocks, y = a + dx solves
+    (M + gamma' C + beta' K) y = Q - h + (gamma' C + beta' K) a, one `subsystem_solve` (M at the
+    current iterate, so no factorisation is kept between iterations).
+    """
+    n = q0.size
+    nj = kp.size
+    nout = nsteps // out_every
+    Q = np.zeros((nout, n))
+    V = np.zeros((nout, n))
+    ACC = np.zeros((nout, n))
+    TAU = np.zeros((nout, nj))
+    q = q0.copy()
+    v = v0.copy()
+    a = a0.copy()
+    acc = acc0.copy()
+    bp = h * h * beta * (1.0 - af) / (1.0 - am)
+    gp = h * gamma * (1.0 - af) / (1.0 - am)
+    sMMx = np.zeros(nj)         # shift on q_M (rotor excluded)
+    sMA = np.zeros(nj)
+    sAA = np.zeros(nj)
+    mM = np.zeros(nj)
+    for j in range(nj):
+        sMMx[j] = gp * (D.d[j] + kd[j]) + bp * (D.c[j] + kp[j])
+        sMA[j] = -(gp * D.d[j] + bp * D.c[j])
+        sAA[j] = gp * D.d[j] + bp * D.c[j]
+        mM[j] = D.rotor[j] + sMMx[j]
+    nl = D.l_L.size
+    base = 2 * nj
+    qn = q.copy()
+    vn = v.copy()
+    tau = np.zeros(nj)
+    for k in range(nsteps):
+        qn[:] = q
+        vn[:] = v
+        an = a.copy()
+        accn = acc.copy()
+        # Newton predictor as in integrate.py: the pseudo-acceleration lags the acceleration,
+        # a_n = ddq(t_n + (alpha_m - alpha_f) h) + O(h^2), which gives the slope
+        if af > am:
+            acc_new = accn + (accn - an) / (af - am)
+        else:
+            acc_new = accn.copy()
+        converged = False
+        for _it in range(maxit):
+            anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
+            q = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
+            v = vn + h * (1.0 - gamma) * an + h * gamma * anew
+            for j in range(nj):
+                if presc[j]:
+                    q[j] = QD[k, j]
+                    q[nj + j] = QD[k, j]
+                    v[j] = DQD[k, j]
+                    v[nj + j] = DQD[k, j]
+                    acc_new[j] = DDQD[k, j]
+                    acc_new[nj + j] = DDQD[k, j]
+            tau = control_torque(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, nj)
+            G = generalized_forces(q, v, tau, D)
+            for j in range(nj):
+                G[j] += sMMx[j] * acc_new[j] + sMA[j] * acc_new[nj + j]
+                G[nj + j] += sMA[j] * acc_new[j] + sAA[j] * acc_new[nj + j]
+            for lk in range(nl):
+                e0 = D.l_e0[lk]
+                ne = D.l_ne[lk]
+                for i in range(ne):
+                    s = 0.0
+                    for kk in range(ne):
+                        s += (gp * D.D_el[e0 + i, e0 + kk] + bp * D.K_el[e0 + i, e0 + kk]) * acc_new[base + e0 + kk]
+                    G[base + e0 + i] += s
+            y = subsystem_solve(q, v, D, G, mM, sMA, sAA, gp, bp, presc, acc_new)
+            big = 0.0
+            for i in range(n):
+                dx = y[i] - acc_new[i]
+                acc_new[i] = y[i]
+                if not math.isfinite(dx):
+                    big = np.inf
+                big = max(big, abs(dx) * bp)
+            if not (big < 1e30):
+                worst = 0
+                for i in range(n):
+                    if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
+                        worst = i
+                return Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, worst
+            if big <= tol:
+                converged = True
+                break
+        if not converged:
+            worst = 0
+            for i in range(n):
+                if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
+                    worst = i
+            return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, worst
+        anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
+        qf = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
+        vf = vn + h * (1.0 - gamma) * an + h * gamma * anew
+        for i in range(n):
+            free = i >= base or not presc[i % nj]
+            if free:
+                q[i] = qf[i]
+                v[i] = vf[i]
+        a = anew
+        acc = acc_new
+        if (k + 1) % out_every == 0:
+            o = (k + 1) // out_every - 1
+            Q[o] = q
+            V[o] = v
+            ACC[o] = acc
+            TAU[o] = tau
+    return Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0
+
+
+# ----------------------------------------------------------------------------- selection
+@dataclass(frozen=True)
+class ForwardDynamics:
+    """One forward-dynamics path behind the model interface.
+
+    accelerations(q, dq, tau, D) -> ddq and genalpha_run(...) (integrate.genalpha_run's signature)
+    are numba functions on the ModelData `model.data`.
+    """
+
+    name: str               # "direct" or "recursive"
+    accelerations: object
+    genalpha_run: object
+
+
+def select_forward_dynamics(model, choice: str = "auto") -> ForwardDynamics:
+    """The forward dynamics for `model` (model.Model): "direct" (M(q) ddq = rhs, model.py),
+    "recursive" (this module) or "auto": the recursion from CROSSOVER_LINKS elastic links on
+    (the measured crossover, deterministic, so a robot always runs the same arithmetic)."""
+    if choice not in CHOICES:
+        raise UserError(f"simulation.dynamics = {choice!r} is not one of {', '.join(CHOICES)}")
+    if choice == "auto":
+        choice = "recursive" if len(model.links) >= CROSSOVER_LINKS else "direct"
+    if choice == "direct":
+        return ForwardDynamics("direct", direct_model.accelerations, integrate.genalpha_run)
+    return ForwardDynamics("recursive", accelerations, genalpha_run)
+
+
+# ----------------------------------------------------------------------------- n-link chains
+def elastic_chain_spec(n_links: int, *, length_m: float = 0.15, shapes=(3, 3, 2), kind: str = "poly",
+                       section: dict | None = None, material: str = "S355", rigid_base: bool = False,
+                       move_rad: float = 0.3, dwell_s: float = 0.5, static_start: bool = False) -> dict:
+    """Robot description (the mapping robot.parse_robot reads) of a serial chain of n_links
+    subsystems, each a motor-gearbox unit carrying an elastic link; joint axes alternate between
+    the vertical z (yaw) and the horizontal -y (pitch), so the chain bends out of every plane.
+    rigid_base: an extra first joint about z without a link (like the default robot's base).
+    Load case: all joints move by move_rad and back (double-S, PD control, gravity compensation).
+    static_start: start from the static equilibrium (simulate.py's root finder) instead of the
+    undeformed pose (off by default: that root finder stalls on these stiff short links)."""
+    if n_links < 1:
+        raise ValueError("n_links must be >= 1")
+    sec = section or {"profile": "hollow_square", "a": 0.04, "t": 0.003}
+    n_v, n_w, n_t = shapes
+    joints = []
+    if rigid_base:
+        joints.append(dict(name="base", offset=[0.0, 0.0, 0.0], axis=[0.0, 0.0, 1.0],
+                           gearbox=dict(ratio=100.0, stiffness=3.0e4, damping=15.0, rotor_inertia=1.2e-4,
+                                        torque_max=2000.0),
+                           housing=dict(mass=4.0, cog=[0.0, 0.0, 0.1], inertia=[0.02, 0.02, 0.01]),
+                           control=dict(kp=4000.0, kd=150.0)))
+    links = []
+    for i in range(n_links):
+        axis = [0.0, 0.0, 1.0] if i % 2 == 0 else [0.0, -1.0, 0.0]
+        joints.append(dict(name=f"j{i + 1}", offset=[0.0, 0.0, 0.0 if i or not rigid_base else 0.2], axis=axis,
+                           gearbox=dict(ratio=100.0, stiffness=3.0e4, damping=10.0, rotor_inertia=1.0e-4,
+                                        torque_max=2000.0),
+                           housing=dict(mass=0.3, cog=[0.01, 0.0, 0.0], inertia=[5e-4, 5e-4, 5e-4]),
+                           control=dict(kp=5000.0, kd=200.0)))
+        links.append(dict(joint=len(joints), length=length_m, offset=[0.02, 0.0, 0.0], material=material,
+                          section=dict(sec), shape_functions=dict(kind=kind, v=n_v, w=n_w, theta=n_t)))
+    nj = len(joints)
+    start = [0.2 * (-1) ** i for i in range(nj)]
+    return dict(
+        name=f"elastic-chain-{n_links}", gravity=[0.0, 0.0, -9.81], joints=joints, links=links,
+        payload=dict(mass=0.2, cog=[0.02, 0.0, 0.0], inertia=[1e-4, 1e-4, 1e-4]),
+        end_effector=dict(offset=[0.03, 0.0, 0.0]), control=dict(gravity_compensation=True),
+        trajectory=dict(waypoints=[start, [s + move_rad for s in start]], v_max=[1.0] * nj, a_max=[4.0] * nj,
+                        j_max=[40.0] * nj, dwell=dwell_s, cycles=1),
+        simulation=dict(structural_damping=0.01, static_start=static_start))
+
+
+def elastic_chain(n_links: int, **kw):
+    """The Robot of elastic_chain_spec(n_links, **kw)."""
+    from .robot import parse_robot
+
+    return parse_robot(elastic_chain_spec(n_links, **kw))

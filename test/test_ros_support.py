@@ -1,0 +1,213 @@
+"""Helpers for the ROS integration tests (no tests here): node processes, an in-test rclpy node on
+the test's own DDS domain, MCAP read-back with both readers."""
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+MODULES = {
+    "sim_node": "flexrobot_sim.nodes.sim_node",
+    "recorder_node": "flexrobot_sim.nodes.recorder_node",
+    "player_node": "flexrobot_sim.nodes.player_node",
+    "fatigue_node": "flexrobot_fatigue.nodes.fatigue_node",
+    "lifetime_monitor": "flexrobot_fatigue.nodes.lifetime_monitor",
+}
+STRESS = "/flexrobot/stress"
+# a short, damaging run: the elementary Miner rule damages below the endurance limit too
+SIM_PARAMS = {"real_time_factor": 0.0, "cycles": 1, "wait_timeout_s": 60.0}
+
+
+class NodeProcess:
+    """A node in its own process, parameters from a YAML file, output to a log file."""
+
+    def __init__(self, name, params: dict, env: dict, workdir: Path, tag: str = ""):
+        self.name = name
+        tag = tag or name
+        self.params_file = workdir / f"{tag}.yaml"
+        self.params_file.write_text(yaml.safe_dump({name: {"ros__parameters": params}}))
+        self.log_file = workdir / f"{tag}.log"
+        self._log = open(self.log_file, "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", MODULES[name], "--ros-args", "--params-file", str(self.params_file)],
+            env=env, stdout=self._log, stderr=subprocess.STDOUT, cwd=workdir)
+
+    @property
+    def log(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_file.read_text()
+
+    def wait_for_log(self, text: str, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while text not in self.log:
+            assert self.proc.poll() is None or text in self.log, f"{self.name} exited:\n{self.log}"
+            assert time.monotonic() < deadline, f"{self.name} never logged {text!r}:\n{self.log}"
+            time.sleep(0.05)
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+
+    def wait(self, timeout: float = 60.0) -> int:
+        rc = self.proc.wait(timeout)
+        if not self._log.closed:
+            self._log.close()
+        return rc
+
+
+@contextlib.contextmanager
+def nodes_stopped(*procs):
+    """Make sure no node process outlives the test."""
+    try:
+        yield
+    finally:
+        for p in procs:
+            if p.proc.poll() is None:
+                p.proc.kill()
+                p.proc.wait(10)
+
+
+@contextlib.contextmanager
+def ros_node(env: dict, name: str = "test_probe"):
+    """An rclpy node in the test process, on the test's domain; yields (node, executor)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")}
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node(name, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        yield node, ex
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def collect(node, topic: str, type_cls, out: list, qos=None):
+    """Subscribe raw (reliable, keep all) and append the received bytes to out."""
+    from flexrobot_fatigue.nodes.common import stream_qos
+
+    return node.create_subscription(type_cls, topic, out.append, qos or stream_qos(), raw=True)
+
+
+def spin_until(ex, cond, timeout: float, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        ex.spin_once(timeout_sec=0.05)
+
+
+def spin_for(ex, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+
+
+def mcap_messages(path):
+    """(header, summary, {topic: [(log_time, bytes)]}, {name: metadata}) read with mcap."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        header = reader.get_header()
+        msgs: dict[str, list] = {}
+        for _s, ch, m in reader.iter_messages(log_time_order=False):
+            msgs.setdefault(ch.topic, []).append((m.log_time, bytes(m.data)))
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return header, summary, msgs, meta
+
+
+def decode_everything(path) -> int:
+    """Decode every message with mcap-ros2-support and with rosbags; returns the count."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    with open(path, "rb") as f:
+        n_mcap = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    store = get_typestore(Stores.EMPTY)
+    n_rb = 0
+    with Reader(Path(path)) as rd:
+        for c in rd.connections:
+            store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+        for c, _t, raw in rd.messages():
+            store.deserialize_cdr(raw, c.msgtype)
+            n_rb += 1
+    assert n_mcap == n_rb
+    return n_rb
+
+
+def concat_chunks(chunks):
+    """One SimResult-shaped object from consecutive stream() chunks (what sim_node published)."""
+    from types import SimpleNamespace
+
+    first, last = chunks[0], chunks[-1]
+    out = SimpleNamespace(**vars(first))
+    for k, v in vars(first).items():
+        if isinstance(v, np.ndarray) and k != "ddq_rad":
+            setattr(out, k, np.concatenate([getattr(c, k) for c in chunks]))
+    out.cycle_end_s = [e for c in chunks for e in c.cycle_end_s]
+    out.J_osc_m = max(c.J_osc_m for c in chunks)
+    out.t_task_s = last.t_task_s
+    return out
+
+
+def fatigue_values(data: bytes) -> dict[str, dict[str, float]]:
+    """FATIGUE message -> {point: {suffix: value}}."""
+    from flexrobot_fatigue import cdr
+
+    msg = cdr.decode_trajectory(data)
+    out: dict[str, dict[str, float]] = {}
+    for name, v in zip(msg.joint_names, msg.positions[0], strict=True):
+        point, _, suffix = name.rpartition(".")
+        out.setdefault(point, {})[suffix] = float(v)
+    return out
+
+
+_module_domains = iter(range(50, 100))
+
+
+def isolated_env() -> dict:
+    """Like conftest's ros_env, for module-scoped fixtures (domain ids from another range)."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(1 + (os.getpid() * 7 + next(_module_domains)) % 100)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def sim_wait(stress: int, task_cycle: int, recorder: bool) -> list[str]:
+    from flexrobot_fatigue import topics
+
+    spec = [f"{topics.STRESS}={stress}", f"{topics.TASK_CYCLE}={task_cycle}"]
+    if recorder:
+        spec += [f"{t}=1" for t in topics.SIM_TOPICS if t not in (topics.STRESS, topics.TASK_CYCLE)]
+    return spec

@@ -1,0 +1,124 @@
+"""The model is conservative: the projection equation equals Lagrange's equations of its kinetic
+energy, and a free swing (no damping, control or gravity) keeps T + V constant."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from test_sim_support import default_spec
+
+from flexrobot_sim.integrate import first_order_rhs
+from flexrobot_sim.model import build_model, energy, mechanical_mass_and_bias
+from flexrobot_sim.robot import parse_robot
+
+
+def free_robot(shapes=(3, 2, 1), gravity=(0.0, 0.0, 0.0)):
+    spec = default_spec()
+    spec["gravity"] = list(gravity)
+    for j in spec["joints"]:
+        j["gearbox"]["damping"] = 0.0
+        j["control"] = {"kp": 0.0, "kd": 0.0}
+    spec["control"]["gravity_compensation"] = False
+    spec["simulation"]["structural_damping"] = 0.0
+    spec["simulation"]["shape_functions"] = {"kind": "poly", "v": shapes[0], "w": shapes[1], "theta": shapes[2]}
+    return parse_robot(spec)
+
+
+def random_state(n, nj, seed):
+    rng = np.random.default_rng(seed)
+    q = np.zeros(n)
+    q[nj:2 * nj] = rng.uniform(-1.2, 1.2, nj)
+    q[:nj] = q[nj:2 * nj] + rng.normal(0, 0.01, nj)
+    q[2 * nj:] = rng.normal(0, 2e-3, n - 2 * nj)
+    dq = np.zeros(n)
+    dq[nj:2 * nj] = rng.normal(0, 1.5, nj)
+    dq[:nj] = dq[nj:2 * nj] + rng.normal(0, 0.1, nj)
+    dq[2 * nj:] = rng.normal(0, 0.1, n - 2 * nj)
+    return q, dq
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_bias_forces_are_lagranges_equations_of_the_kinetic_energy(seed):
+    """h(q, dq) = dM/dt dq - 1/2 d(dq^T M dq)/dq + dV_g/dq, by central differences of M and V_g."""
+    robot = free_robot(shapes=(3, 3, 2), gravity=(0.0, 0.0, -9.81))
+    D = build_model(robot).data
+    n, nj = D.n, D.nj
+    q, dq = random_state(n, nj, seed)
+    _, h = mechanical_mass_and_bias(q, dq, D)
+    dz = dq[nj:]
+    zero = np.zeros(n)
+
+    def Vg(x):
+        T, V = energy(x, zero, D)
+        qe = x[2 * nj:]
+        return V - 0.5 * qe @ D.K_el @ qe - 0.5 * np.sum(D.c * (x[:nj] - x[nj:2 * nj]) ** 2)
+
+    eps = 1e-6
+    Mdot = np.zeros((D.nz, D.nz))
+    grad_T = np.zeros(D.nz)
+    grad_V = np.zeros(D.nz)
+    for i in range(D.nz):
+        e = np.zeros(n)
+        e[nj + i] = eps
+        dM = (mechanical_mass_and_bias(q + e, zero, D)[0] - mechanical_mass_and_bias(q - e, zero, D)[0]) / (2 * eps)
+        Mdot += dM * dz[i]
+        grad_T[i] = 0.5 * dz @ dM @ dz
+        grad_V[i] = (Vg(q + e) - Vg(q - e)) / (2 * eps)
+    expected = Mdot @ dz - grad_T + grad_V
+    assert np.abs(h - expected).max() < 1e-6 * np.abs(expected).max()
+    assert np.abs(expected).max() > 1.0      # a real, non-trivial bias force
+
+
+def test_free_swing_conserves_energy():
+    robot = free_robot()
+    model = build_model(robot)
+    D = model.data
+    n, nj = D.n, D.nj
+    q, dq = random_state(n, nj, 3)
+    zero = np.zeros(nj)
+    no_limit = np.full(nj, 1e12)
+    free = np.zeros(nj, bool)
+
+    def f(t, y):
+        return first_order_rhs(y, zero, zero, zero, zero, zero, zero, no_limit, free, D)
+
+    E0 = sum(model.energy(q, dq))
+    sol = solve_ivp(f, (0.0, 0.2), np.r_[q, dq], method="DOP853", rtol=1e-12, atol=1e-14,
+                    t_eval=np.linspace(0.0, 0.2, 41))
+    assert sol.success
+    E = np.array([sum(model.energy(y[:n], y[n:])) for y in sol.y.T])
+    assert np.abs(E - E0).max() / E0 < 1e-6
+    # the swing really moves: joints turn and the elastic energy is exchanged
+    assert np.abs(sol.y[nj:2 * nj, -1] - q[nj:2 * nj]).max() > 0.1
+    strain = [0.5 * y[2 * nj:n] @ D.K_el @ y[2 * nj:n] for y in sol.y.T]
+    assert max(strain) - min(strain) > 1e-3 * E0
+
+
+def test_acceleration_pass_matches_the_jacobians():
+    """body_accelerations (stress recovery) = J ddz + bias of chain (equations of motion)."""
+    from flexrobot_sim.kinematics import body_accelerations, chain
+
+    robot = free_robot(shapes=(3, 3, 2), gravity=(0.0, 0.0, -9.81))
+    D = build_model(robot).data
+    q, dq = random_state(D.n, D.nj, 7)
+    ddq = np.random.default_rng(8).normal(0, 5.0, D.n)
+    bm, bI, bL, br, bw, JT, JR, aT, aR, *_ = chain(q, dq, D)
+    m2, I2, r2, w2, a2, al2, *_ = body_accelerations(q, dq, ddq, D)
+    ddz = ddq[D.nj:]
+    assert np.allclose(r2, br, rtol=0, atol=1e-14) and np.allclose(w2, bw, rtol=0, atol=1e-13)
+    assert np.allclose(a2, np.einsum("bij,j->bi", JT, ddz) + aT, rtol=1e-12, atol=1e-10)
+    assert np.allclose(al2, np.einsum("bij,j->bi", JR, ddz) + aR, rtol=1e-12, atol=1e-10)
+    assert np.allclose(I2, bI) and np.array_equal(m2, bm)
+
+
+def test_rigid_gravity_feedforward_is_the_models_static_torque():
+    """control's gravity compensation (rigid chain, link masses at mid-length) equals the joint rows
+    of the full model's bias at rest with q_e = 0 (Gauss slices)."""
+    from flexrobot_sim.kinematics import rigid_gravity_torques
+    from flexrobot_sim.model import gravity_torques
+
+    D = build_model(free_robot(gravity=(0.0, 0.0, -9.81))).data
+    for pose in ([0.0, 0.0, 0.0], [0.4, 0.7, -1.3], [-1.0, -0.3, 2.0]):
+        pose = np.array(pose)
+        ref = gravity_torques(pose, D)
+        assert np.allclose(rigid_gravity_torques(pose, D), ref, rtol=1e-12, atol=1e-9)
+        assert np.abs(ref).max() > 1.0
