@@ -72,4 +72,4 @@ simulation:
   newton_tol: 1.0e-8 
   max_newton: 12
   static_start: true            # start from the static equilibrium at q_d(0)
-  dynamics: direct              # direct M(q) form | recursive (O(n), subsystem_dynamics.py) | auto
+  dynamics: auto                # auto: the faster for this robot (recursive from 2 elastic links) | direct | recursive

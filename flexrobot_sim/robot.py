@@ -107,7 +107,7 @@ class SimSettings:
     newton_tol: float
     max_newton: int
     static_start: bool            # start from the static equilibrium at q_d(0)
-    dynamics: str = "direct"      # forward dynamics: direct M(q) form, O(n) recursion, or auto
+    dynamics: str = "auto"        # forward dynamics: direct M(q) form, O(n) recursion, or auto
 
 
 @dataclass(frozen=True)
@@ -334,7 +334,7 @@ def _sim(spec) -> tuple[SimSettings, ShapeSpec]:
     nq = spec.get("quadrature_points")
     if nq is not None:
         nq = _int(spec, "quadrature_points", where, default=None, minimum=1)
-    dyn = spec.get("dynamics", "direct")
+    dyn = spec.get("dynamics", "auto")
     if dyn not in DYNAMICS:
         raise UserError(f"{where}.dynamics = {dyn!r} is not one of {', '.join(DYNAMICS)}")
     rho = _num(spec, "rho_inf", where, default=0.8)
