@@ -10,7 +10,7 @@ Prints, in one run:
      simulation), for two batch sizes: stress samples/s, against the 20,000 samples/s target;
   4. encoding a stress batch: flexrobot's CDR encoder against rclpy typed messages + serialize.
 
-Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N]
+Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N] [--timeout S]
 """
 
 import argparse
@@ -70,6 +70,8 @@ def log_time(proc, pattern):
 class Probe:
     """In-process node waiting for the fatigue node's result on all n samples."""
 
+    timeout_s = 300.0
+
     def __init__(self, env):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -92,7 +94,7 @@ class Probe:
         if self.want_t is not None and self.done_at is None and t_task and t_task[0] >= self.want_t - 1e-9:
             self.done_at = time.time()
 
-    def wait(self, proc, timeout=600):
+    def wait(self, proc, timeout=600.0):
         deadline = time.monotonic() + timeout
         while self.done_at is None and time.monotonic() < deadline:
             self.ex.spin_once(timeout_sec=0.05)
@@ -161,7 +163,7 @@ def bench_chain(source, env, work, *, n_samples, t_last_s, extra):
         src = start("player_node", {"rate": 0.0, "wait_for_subscribers": wait, **extra}, env, work)
         start_pattern = "playing"
     try:
-        done = probe.wait(src)
+        done = probe.wait(src, Probe.timeout_s)
         src.wait(600)
         t0 = log_time(src, start_pattern)
         if done is None:
@@ -223,7 +225,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=3, help="task cycles for the sim runs")
     ap.add_argument("--tile", type=int, default=25, help="cycles in the played file")
+    ap.add_argument("--timeout", type=float, default=300.0, help="give up on a chain after, s")
     args = ap.parse_args()
+    Probe.timeout_s = args.timeout
     base = 1 + os.getpid() % 90
     work = Path(tempfile.mkdtemp(prefix="ros_bench_"))
     n_points = 8

@@ -214,6 +214,14 @@ class _Plan:
 
 
 @functools.lru_cache(maxsize=256)
+def _names_block(names: tuple[str, ...]) -> bytes:
+    """The CDR of a string sequence (count, then each string), starting 4-aligned."""
+    w = CdrWriter()
+    w.strings(list(names))
+    return bytes(w.buf[4:])
+
+
+@functools.lru_cache(maxsize=256)
 def _plan(first: int, n: int, counts: tuple[int, ...]) -> _Plan:
     return _Plan(first, n, counts)
 
@@ -232,7 +240,8 @@ def encode_trajectory(stamp_ns: int, joint_names, offsets_ns, *, positions=None,
 
     w = CdrWriter()
     w.header(stamp_ns, frame_id)
-    w.strings(list(joint_names))
+    w.align(4)
+    w.buf += _names_block(tuple(joint_names))      # 4-aligned strings: position independent
     w.u32(n)
     if n == 0:
         return w.bytes()

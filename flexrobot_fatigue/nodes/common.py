@@ -136,9 +136,28 @@ class WorkCounter:
         self.n += 1
 
 
-def spin_until(executor, done, *, timeout_s: float = 0.1) -> None:
+class Every:
+    """A periodic job run from the node's own loop (no executor timer: the EventsExecutor of
+    rclpy 7.1 can miss timer events, see ros2/rclcpp#2803); call() runs it when due."""
+
+    def __init__(self, period_s: float, job):
+        self.period_s, self.job = float(period_s), job
+        self.next = time.monotonic() + self.period_s
+
+    def __call__(self) -> None:
+        now = time.monotonic()
+        if now >= self.next:
+            self.next = now + self.period_s
+            self.job()
+
+
+def spin_until(executor, done, *, timeout_s: float = 0.1, jobs=()) -> None:
+    """Spin until done(), running the periodic jobs between callbacks."""
+    timeout_s = min([timeout_s] + [j.period_s for j in jobs])
     while not done():
         executor.spin_once(timeout_sec=timeout_s)
+        for job in jobs:
+            job()
 
 
 def drain(executor, counter: WorkCounter, *, quiet_s: float = 0.5, max_s: float = 10.0) -> None:

@@ -175,7 +175,7 @@ class FatigueNode:
             node.create_subscription(JointTrajectory, topics.STRESS, self._on_stress, common.stream_qos(), raw=True)
             node.create_subscription(Header, topics.TASK_CYCLE, self._on_cycle, common.stream_qos(), raw=True)
             node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
-        node.create_timer(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)
+        self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
 
     # -- inputs --------------------------------------------------------------------------------
     def _replay(self) -> None:
@@ -312,7 +312,7 @@ def main(args=None):
     try:
         fat = FatigueNode(node, executor)
         marker = common.StopMarker(node)
-        common.spin_until(executor, lambda: stop.requested)
+        common.spin_until(executor, lambda: stop.requested, jobs=fat.jobs)
         marker.drain(executor, fat.work)
         fat.closing = True
         fat.finish()

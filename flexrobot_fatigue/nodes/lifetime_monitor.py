@@ -209,7 +209,7 @@ class MonitorNode:
         self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, common.output_qos())
         node.create_subscription(JointTrajectory, topics.STRESS, self._on_stress, common.stream_qos(), raw=True)
         node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
-        node.create_timer(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)
+        self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
 
     def _on_timer(self) -> None:
         if self.waiting and time.monotonic() - self.waiting_since > self.run_info_timeout_s:
@@ -307,6 +307,8 @@ def main(args=None):
         while not stop.requested:
             executor.spin_once(timeout_sec=0.1)
             mon.update(executor)
+            for job in mon.jobs:
+                job()
         marker.drain(executor, mon.work)
         mon.closing = True
         mon.persist()

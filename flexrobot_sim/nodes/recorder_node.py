@@ -90,8 +90,9 @@ class RecorderNode:
         self.work = common.WorkCounter()
         self._pending_topics = [t for t in self.topic_names]
         self._subscribe_known()
-        self._discovery_timer = node.create_timer(0.5, self._discover) if self._pending_topics else None
-        self._flush_timer = node.create_timer(float(flush_s), self.bag.flush) if flush_s > 0 else None
+        self.jobs = [common.Every(0.5, self._discover)]
+        if flush_s > 0:
+            self.jobs.append(common.Every(float(flush_s), self.bag.flush))
         self.log.info(f"recording {len(self.topic_names)} topics to {self.output}")
 
     # -- subscriptions ------------------------------------------------------------------------
@@ -102,13 +103,13 @@ class RecorderNode:
                 self._subscribe(topic, type_name)
 
     def _discover(self) -> None:
+        if not self._pending_topics:
+            return
         graph = dict(self.node.get_topic_names_and_types())
         for topic in list(self._pending_topics):
             types = graph.get(topic)
             if types:
                 self._subscribe(topic, types[0])
-        if not self._pending_topics and self._discovery_timer is not None:
-            self._discovery_timer.cancel()
 
     def _subscribe(self, topic: str, type_name: str) -> None:
         from rclpy.event_handler import SubscriptionEventCallbacks
@@ -238,7 +239,7 @@ def main(args=None):
     try:
         rec = RecorderNode(node, executor)
         marker = common.StopMarker(node)
-        common.spin_until(executor, lambda: stop.requested)
+        common.spin_until(executor, lambda: stop.requested, jobs=rec.jobs)
         node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing")
         marker.drain(executor, rec.work)
         rec.closing = True
