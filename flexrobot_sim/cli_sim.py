@@ -1,6 +1,6 @@
 """`flexrobot simulate` and `flexrobot modes`: the load-case simulation and the linearised modes.
 
-    flexrobot simulate [--robot FILE] [--set KEY=VALUE ...] [-o run.mcap] [--json] [--cycles N]
+    flexrobot simulate [--robot FILE] [--set KEY=VALUE ...] [-o run.mcap] [--json] [--cycles N] [--rerun [ADDR]]
     flexrobot modes    [--robot FILE] [--set KEY=VALUE ...] [--pose q1,q2,...] [--json]
 
 Dotted keys use 1-based list entries (links.1 = the first elastic link).  Heavy imports happen in
@@ -16,6 +16,8 @@ import time
 
 from flexrobot_fatigue.errors import UserError
 
+from .review.live import add_rerun_argument
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("simulate", help="simulate the representative load case of a robot",
@@ -30,6 +32,7 @@ def register(subparsers) -> None:
                    help="task cycles to simulate (default: trajectory.cycles of the robot file)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="output sample rate (default: simulation.rate_hz)")
+    add_rerun_argument(p)
     p.set_defaults(func=run_simulate)
 
     m = subparsers.add_parser("modes", help="eigenfrequencies of the robot linearised at a pose",
@@ -42,6 +45,45 @@ def register(subparsers) -> None:
     m.add_argument("--json", action="store_true", help="print frequencies and mode shapes as JSON")
     m.add_argument("--count", type=int, default=10, metavar="N", help="modes to print in text mode (default 10)")
     m.set_defaults(func=run_modes)
+
+
+def concat_chunks(chunks: list):
+    """One SimResult from consecutive stream() chunks: arrays joined along time, J_osc the chunks'
+    maximum, cycle ends collected; equal to simulate()'s result (stream() continues the state)."""
+    import dataclasses
+
+    import numpy as np
+
+    first = chunks[0]
+    joined = {}
+    for f in dataclasses.fields(first):
+        v = getattr(first, f.name)
+        if isinstance(v, np.ndarray):
+            joined[f.name] = np.concatenate([getattr(c, f.name) for c in chunks])
+    joined["J_osc_m"] = max(c.J_osc_m for c in chunks)
+    joined["cycle_end_s"] = [e for c in chunks for e in c.cycle_end_s]
+    return dataclasses.replace(first, **joined)
+
+
+def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float):
+    """simulate() in 0.1 s chunks, each streamed to the rerun viewer at `target` as it is computed."""
+    from .review.live import LiveLogger
+    from .simulate import stream
+
+    live = LiveLogger(target, name=robot.name, robot=robot)
+    chunks = []
+    try:
+        for chunk in stream(robot, chunk_s=0.1, cycles=cycles, rate_hz=rate_hz):
+            live.log(chunk)
+            chunks.append(chunk)
+    except BaseException:
+        try:
+            live.close()            # flush what was streamed; the simulation's error is the one to report
+        except Exception:
+            pass
+        raise
+    live.close()
+    return concat_chunks(chunks)
 
 
 def _summary(result, wall_s: float) -> dict:
@@ -68,7 +110,10 @@ def run_simulate(args) -> int:
     if not (rate > 0 and math.isfinite(rate)):
         raise UserError(f"--rate = {rate} must be a positive number")
     t0 = time.perf_counter()
-    result = simulate(robot, cycles=cycles, rate_hz=rate)
+    if args.rerun is not None:
+        result = _simulate_live(robot, args.rerun, cycles=cycles, rate_hz=rate)
+    else:
+        result = simulate(robot, cycles=cycles, rate_hz=rate)
     wall = time.perf_counter() - t0
     if args.output:
         from .bag import write_run_mcap

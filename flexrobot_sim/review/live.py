@@ -24,18 +24,8 @@ import math
 from collections import deque
 from pathlib import Path
 
-import numpy as np
-import rerun as rr
-
-from flexrobot_sim.study.pareto import pareto_mask
-
-from . import sinks
-from .blueprint import RUN_APP, STUDY_APP, run_blueprint, study_blueprint
-from .plot2d import Axes2D, padded_range
-from .reader import run_from_result
-from .run_view import RunSummary, log_time_series
-from .shape3d import deformed_frames, ee_positions, frame_indices, log_ee, log_frames, robot_model
-from .study_view import COLORS
+# rerun, numpy and the review modules are imported where used: the subcommands' register() imports
+# this module for add_rerun_argument, and `flexrobot --help` must stay quick.
 
 SPAWN = "spawn"
 
@@ -48,6 +38,8 @@ def add_rerun_argument(parser) -> None:
 
 
 def _target_url(target: str) -> str:
+    from . import sinks
+
     return sinks.spawn_viewer() if target == SPAWN else sinks.grpc_url(target)
 
 
@@ -61,6 +53,11 @@ class LiveLogger:
 
     def __init__(self, target: str = SPAWN, *, name: str = "simulation", robot=None, save=None,
                  exaggeration: float | None = None, frame_rate_hz: float = 25.0, trail_s: float = 3.0):
+        import rerun as rr
+
+        from . import sinks
+        from .blueprint import RUN_APP, run_blueprint
+
         self.rec = sinks.new_recording(RUN_APP, name)
         sinks.attach(self.rec, path=Path(save) if save is not None else None,
                      url=None if target is None else _target_url(target), blueprint=run_blueprint(live=True))
@@ -81,6 +78,12 @@ class LiveLogger:
 
     def log(self, chunk) -> None:
         """Log one chunk (a SimResult of consecutive samples)."""
+        import numpy as np
+
+        from .reader import run_from_result
+        from .run_view import RunSummary, log_time_series
+        from .shape3d import deformed_frames, ee_positions, frame_indices, log_ee, log_frames, robot_model
+
         run = run_from_result(chunk)
         summary = RunSummary()
         log_time_series(self.rec, run, summary)
@@ -117,6 +120,8 @@ class LiveLogger:
             self._overview()
 
     def _overview(self) -> None:
+        import rerun as rr
+
         lines = [f"# Live simulation: t = {self.t_s:.2f} s", "",
                  f"- {self.chunks} chunks, {self.samples} samples streamed"]
         if self.exaggeration is not None:
@@ -127,6 +132,8 @@ class LiveLogger:
         self.rec.log("overview", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
 
     def close(self) -> None:
+        from . import sinks
+
         self._overview()
         sinks.finish(self.rec)
 
@@ -147,6 +154,9 @@ class LiveStudyLogger:
     lifetimes appear with every fatigue row; close(out_dir) logs the final overview."""
 
     def __init__(self, target: str = SPAWN, *, m0_kg: float | None = None, name: str = "study", save=None):
+        from . import sinks
+        from .blueprint import STUDY_APP, study_blueprint
+
         self.rec = sinks.new_recording(STUDY_APP, name)
         sinks.attach(self.rec, path=Path(save) if save is not None else None,
                      url=None if target is None else _target_url(target), blueprint=study_blueprint(runs=False))
@@ -173,6 +183,14 @@ class LiveStudyLogger:
         self._log()
 
     def _log(self) -> None:
+        import numpy as np
+        import rerun as rr
+
+        from flexrobot_sim.study.pareto import pareto_mask
+
+        from .plot2d import Axes2D, padded_range
+        from .study_view import COLORS
+
         ok = [r for r in self.rows.values() if r["status"] == "ok" and r["J_osc_m"] is not None]
         if not ok:
             return
@@ -204,6 +222,8 @@ class LiveStudyLogger:
 
     def close(self, out_dir=None) -> None:
         """Log the final overview from the study directory (when given and complete), then close."""
+        from . import sinks
+
         if out_dir is not None and (Path(out_dir) / "results.csv").is_file():
             from .study_view import log_study, read_study
 

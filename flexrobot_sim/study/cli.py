@@ -1,7 +1,9 @@
-"""`flexrobot study [STUDY.yaml] -o DIR [--workers N] [--scheduler tcp://HOST:PORT] [--resume]`."""
+"""`flexrobot study [STUDY.yaml] -o DIR [--workers N] [--scheduler tcp://HOST:PORT] [--resume] [--rerun [ADDR]]`."""
 
 import signal
 import sys
+
+from flexrobot_sim.review.live import add_rerun_argument
 
 
 def register(subparsers) -> None:
@@ -21,6 +23,7 @@ def register(subparsers) -> None:
                    help="run on this Dask distributed scheduler instead of a local pool")
     p.add_argument("--resume", action="store_true",
                    help="continue the study in DIR (same study only): run only what is missing")
+    add_rerun_argument(p)
     p.set_defaults(func=run)
 
 
@@ -36,7 +39,8 @@ def run(args) -> int:
     spec = load_study(args.study)
     previous = signal.signal(signal.SIGTERM, _sigterm)   # a kill ends like Ctrl-C: workers stopped
     try:
-        done = run_study(spec, args.output, workers=args.workers, scheduler=args.scheduler, resume=args.resume)
+        done = run_study(spec, args.output, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                         rerun=args.rerun)
     except KeyboardInterrupt:
         print(f"flexrobot study: interrupted; finished configurations are saved in {args.output}; "
               f"rerun with --resume to continue", file=sys.stderr)

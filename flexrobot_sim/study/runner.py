@@ -258,11 +258,14 @@ def _describe_fatigue(r: dict) -> str:
 def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, progress: Progress | None = None,
               evaluate_fn: Callable = _evaluate.evaluate, fatigue_fn: Callable = _fatigue.fatigue_task,
-              mass_fn: Callable | None = None, validate: bool = True, figures: bool = True) -> StudyRun:
+              mass_fn: Callable | None = None, validate: bool = True, figures: bool = True,
+              rerun: str | None = None) -> StudyRun:
     """Run (or resume) a study into out_dir and write results.csv, figures/ and report.md.
 
     evaluate_fn(task) -> row and fatigue_fn(task) -> row run in the workers (module-level
     functions, so they pickle); mass_fn(robot_path, overrides) -> m_0 runs here.
+    rerun: stream the study live to a rerun viewer ("spawn" or an address, see review.live);
+    it is fed here, in this process, as rows are committed (workers never touch the viewer).
     """
     t0 = time.perf_counter()
     progress = progress or Progress()
@@ -274,7 +277,39 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
         validate_spec(spec)
     configs = grid(spec)
     executor = make_executor(workers, scheduler)
-    check_writable(out_dir)
+    live = None
+    if rerun is not None:        # before DIR is touched: a bad address or no viewer leaves no study behind
+        from flexrobot_sim.review.live import LiveStudyLogger
+
+        live = LiveStudyLogger(rerun, name=spec.name)
+    try:
+        check_writable(out_dir)
+        out = _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, fatigue_fn, mass_fn,
+                         figures, live, t0)
+    except BaseException:
+        if live is not None:
+            try:
+                live.close()        # flush what was streamed; the study's own error is the one to report
+            except Exception:
+                pass
+        raise
+    if live is not None:
+        live.close(out_dir)         # the complete overview, from results.csv
+    return out
+
+
+def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, fatigue_fn, mass_fn, figures,
+               live, t0) -> StudyRun:
+    def put_config(row: dict) -> None:
+        store.put_config(row)
+        if live is not None:
+            live.configuration(row)
+
+    def put_fatigue(row: dict) -> None:
+        store.put_fatigue(row)
+        if live is not None:
+            live.fatigue(row)
+
     with executor:       # connect first: an unreachable scheduler leaves no study behind
         store = StudyStore.open(out_dir, spec.spec_hash(), spec.canonical, resume=resume)
         try:
@@ -286,11 +321,18 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
                 m0 = mass_fn(robot, spec.reference_overrides())
                 store.set_meta("m0_kg", repr(float(m0)))
             m0 = float(m0)
+            if live is not None:
+                live.m0_kg = m0          # known only now (from the store, or computed once)
             done = store.configs()
+            if live is not None:         # a resumed study: what is already committed
+                for row in done.values():
+                    live.configuration(row)
+                for row in store.fatigue().values():
+                    live.fatigue(row)
             for cfg in configs:
                 if cfg.skipped_by is not None and cfg.c not in done:
-                    store.put_config(dict(c=cfg.c, params=cfg.params, status="skipped",
-                                          note=f"constraint {cfg.skipped_by}"))
+                    put_config(dict(c=cfg.c, params=cfg.params, status="skipped",
+                                    note=f"constraint {cfg.skipped_by}"))
             todo = [_sim_task(spec, out_dir, cfg, len(configs)) for cfg in configs
                     if cfg.skipped_by is None and cfg.c not in done]
             n_skip = sum(c.skipped_by is not None for c in configs)
@@ -298,7 +340,7 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
                          f"constraints, {len(configs) - n_skip - len(todo)} already done, {len(todo)} to simulate"
                          + (f", on {executor.description}" if todo else ""))
             _run_stage(executor, evaluate_fn, todo, progress, "simulate",
-                       lambda task, row: store.put_config(row), _describe_sim)
+                       lambda task, row: put_config(row), _describe_sim)
             stored = store.configs()
             result = assemble(spec, configs, stored, store.fatigue(), m0)
             have = store.fatigue()
@@ -309,7 +351,7 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
                 progress.log(f"Pareto candidates: {', '.join(str(r.c) for r in result.candidates)}; "
                              f"fatigue (Algorithm 2) on {len(ftasks)}")
             _run_stage(executor, fatigue_fn, ftasks, progress, "fatigue",
-                       lambda task, row: store.put_fatigue(row), _describe_fatigue)
+                       lambda task, row: put_fatigue(row), _describe_fatigue)
             result = assemble(spec, configs, store.configs(), store.fatigue(), m0)
         finally:
             store.close()
