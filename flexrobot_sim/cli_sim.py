@@ -47,28 +47,10 @@ def register(subparsers) -> None:
     m.set_defaults(func=run_modes)
 
 
-def concat_chunks(chunks: list):
-    """One SimResult from consecutive stream() chunks: arrays joined along time, J_osc the chunks'
-    maximum, cycle ends collected; equal to simulate()'s result (stream() continues the state)."""
-    import dataclasses
-
-    import numpy as np
-
-    first = chunks[0]
-    joined = {}
-    for f in dataclasses.fields(first):
-        v = getattr(first, f.name)
-        if isinstance(v, np.ndarray):
-            joined[f.name] = np.concatenate([getattr(c, f.name) for c in chunks])
-    joined["J_osc_m"] = max(c.J_osc_m for c in chunks)
-    joined["cycle_end_s"] = [e for c in chunks for e in c.cycle_end_s]
-    return dataclasses.replace(first, **joined)
-
-
 def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float):
     """simulate() in 0.1 s chunks, each streamed to the rerun viewer at `target` as it is computed."""
     from .review.live import LiveLogger
-    from .simulate import stream
+    from .simulate import concat_results, stream
 
     live = LiveLogger(target, name=robot.name, robot=robot)
     chunks = []
@@ -83,7 +65,7 @@ def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float):
             pass
         raise
     live.close()
-    return concat_chunks(chunks)
+    return concat_results(chunks)
 
 
 def _summary(result, wall_s: float) -> dict:

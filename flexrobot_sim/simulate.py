@@ -11,6 +11,7 @@ J_osc = max_t |r_E,d(t) - r_E(t)|, with r_E,d the rigid-robot end effector at q_
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -292,3 +293,13 @@ def stream(robot, *, chunk_s: float = 0.1, cycles: int | None = None, rate_hz: f
         ends = [(c + 1) * sim.t_cycle_s for c in range(max(first - 1, 0), int(hi / sim.t_cycle_s) + 1)]
         ends = [e for e in ends if lo <= e < hi and (cycles is None or e <= sim.t_task_s * (1 + 1e-12))]
         yield sim.result(raw, t_task_s=sim.t_task_s, cycle_end_s=ends)
+
+
+def concat_results(chunks: list[SimResult]) -> SimResult:
+    """One SimResult from consecutive stream() chunks: arrays joined along time, J_osc the chunks'
+    maximum, cycle ends collected (stream() continues the state, so this is the whole run)."""
+    first = chunks[0]
+    joined = {f.name: np.concatenate([getattr(c, f.name) for c in chunks])
+              for f in dataclasses.fields(first) if isinstance(getattr(first, f.name), np.ndarray)}
+    return dataclasses.replace(first, **joined, J_osc_m=max(c.J_osc_m for c in chunks),
+                               cycle_end_s=[e for c in chunks for e in c.cycle_end_s])

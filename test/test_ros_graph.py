@@ -14,7 +14,6 @@ from test_ros_support import (
     SIM_PARAMS,
     NodeProcess,
     collect,
-    concat_chunks,
     decode_everything,
     fatigue_values,
     isolated_env,
@@ -26,6 +25,7 @@ from test_ros_support import (
 )
 
 from flexrobot_fatigue import cdr, topics
+from flexrobot_sim.simulate import concat_results
 
 REL = 1e-9
 MINER = "elementary"          # damages below the endurance limit too: non-zero damage on a short run
@@ -98,7 +98,7 @@ def test_recording_equals_write_run_mcap(live_run, tmp_path):
     robot = load_robot()
     chunks = list(stream(robot, chunk_s=0.1, cycles=1, rate_hz=1000.0))       # sim_node's defaults
     offline_path = tmp_path / "offline.mcap"
-    write_run_mcap(offline_path, concat_chunks(chunks))
+    write_run_mcap(offline_path, concat_results(chunks))
     _, s_live, live, m_live = mcap_messages(live_run["mcap"])
     _, s_off, off, m_off = mcap_messages(offline_path)
     assert {t: [d for _, d in v] for t, v in live.items()} == {t: [d for _, d in v] for t, v in off.items()}

@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 REPO = Path(__file__).resolve().parent.parent
@@ -161,21 +160,6 @@ def decode_everything(path) -> int:
             n_rb += 1
     assert n_mcap == n_rb
     return n_rb
-
-
-def concat_chunks(chunks):
-    """One SimResult-shaped object from consecutive stream() chunks (what sim_node published)."""
-    from types import SimpleNamespace
-
-    first, last = chunks[0], chunks[-1]
-    out = SimpleNamespace(**vars(first))
-    for k, v in vars(first).items():
-        if isinstance(v, np.ndarray) and k != "ddq_rad":
-            setattr(out, k, np.concatenate([getattr(c, k) for c in chunks]))
-    out.cycle_end_s = [e for c in chunks for e in c.cycle_end_s]
-    out.J_osc_m = max(c.J_osc_m for c in chunks)
-    out.t_task_s = last.t_task_s
-    return out
 
 
 def fatigue_values(data: bytes) -> dict[str, dict[str, float]]:
