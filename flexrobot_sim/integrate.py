@@ -94,14 +94,26 @@ def control_torque(q, v, qd, dqd, ff, kp, kd, tau_max, nj):
 
 
 @njit(cache=True)
-def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
-                 presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
-    """Integrate nsteps steps of size h from state (q0, v0, a0 pseudo-acc, acc0 = ddq).
+def _worst(q):
+    """Index of the largest |q| component (a non-finite one first)."""
+    worst = 0
+    for i in range(q.size):
+        if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
+            worst = i
+    return worst
 
-    QD, DQD, DDQD, FF: (nsteps, nj) desired joint motion and feed-forward at t0 + (k+1) h.
-    presc: (nj,) bool, joints driven kinematically (q_M = q_A = q_d).  Stores every out_every-th
-    step.  Returns (Q, V, ACC, TAU, q, v, a, acc, status, k_fail, worst) with status OK,
-    NEWTON_FAILED or NOT_FINITE at step k_fail, worst = index of the largest |state| component.
+
+@njit(cache=True, inline="always")
+def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
+                  presc, am, af, beta, gamma, tol, maxit):
+    """The generalized-alpha stepper (module doc) of every forward-dynamics path; genalpha_run's
+    arguments and returns, the Newton correction done by `newton`, an @njit function
+
+        big = newton(it, q, v, tau, acc, D, W)
+
+    that, at Newton iteration `it` with the stage state q, v, tau, corrects the acceleration
+    iterate `acc` in place (free coordinates only) and returns max |correction| * beta', inf when
+    non-finite, or a negative value when the iteration matrix is singular; W: its workspace.
     """
     n = q0.size
     nj = kp.size
@@ -119,13 +131,6 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
         if presc[j]:
             free[j] = False
             free[nj + j] = False
-    idx = np.nonzero(free)[0]
-    nf = idx.size
-    bp = h * h * beta * (1.0 - af) / (1.0 - am)
-    gp = h * gamma * (1.0 - af) / (1.0 - am)
-    S = np.zeros((nf, nf))
-    piv = np.zeros(nf, np.int64)
-    r = np.zeros(nf)
     qn = q.copy()
     vn = v.copy()
     tau = np.zeros(nj)
@@ -154,44 +159,23 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
                     acc_new[j] = DDQD[k, j]
                     acc_new[nj + j] = DDQD[k, j]
             tau = control_torque(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, nj)
-            M, rhs = mass_and_rhs(q, v, tau, D)
-            res = M @ acc_new - rhs
-            for i in range(nf):
-                r[i] = -res[idx[i]]
-            if it == 0:
-                for i in range(nf):
-                    for j in range(nf):
-                        S[i, j] = M[idx[i], idx[j]] + gp * Ct[idx[i], idx[j]] + bp * Kt[idx[i], idx[j]]
-                if not lu_factor(S, piv):
-                    return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, 0
-            dx = lu_solve(S, piv, r)
-            big = 0.0
-            for i in range(nf):
-                acc_new[idx[i]] += dx[i]
-                if not math.isfinite(dx[i]):
-                    big = np.inf
-                big = max(big, abs(dx[i]) * bp)
+            big = newton(it, q, v, tau, acc_new, D, W)
+            if big < 0.0:                                    # singular iteration matrix
+                return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, 0
             if not (big < 1e30):
-                worst = 0
-                for i in range(n):
-                    if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
-                        worst = i
-                return Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, worst
+                return Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, _worst(q)
             if big <= tol:
                 converged = True
                 break
         if not converged:
-            worst = 0
-            for i in range(n):
-                if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
-                    worst = i
-            return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, worst
+            return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, _worst(q)
         anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
         qf = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
         vf = vn + h * (1.0 - gamma) * an + h * gamma * anew
-        for i in range(nf):
-            q[idx[i]] = qf[idx[i]]
-            v[idx[i]] = vf[idx[i]]
+        for i in range(n):
+            if free[i]:
+                q[i] = qf[i]
+                v[i] = vf[i]
         a = anew
         acc = acc_new
         if (k + 1) % out_every == 0:
@@ -201,6 +185,59 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
             ACC[o] = acc
             TAU[o] = tau
     return Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0
+
+
+@njit(cache=True)
+def _direct_newton(it, q, v, tau, acc, D, W):
+    """genalpha_loop's Newton correction for the direct form: M(q) acc = rhs(q, v, tau) on the
+    free coordinates idx, with the iteration matrix M + gamma' Ct + beta' Kt LU factorised at
+    the first iteration of each step (modified Newton)."""
+    idx, S, piv, r, Kt, Ct, gp, bp = W
+    nf = idx.size
+    M, rhs = mass_and_rhs(q, v, tau, D)
+    res = M @ acc - rhs
+    for i in range(nf):
+        r[i] = -res[idx[i]]
+    if it == 0:
+        for i in range(nf):
+            for j in range(nf):
+                S[i, j] = M[idx[i], idx[j]] + gp * Ct[idx[i], idx[j]] + bp * Kt[idx[i], idx[j]]
+        if not lu_factor(S, piv):
+            return -1.0
+    dx = lu_solve(S, piv, r)
+    big = 0.0
+    for i in range(nf):
+        acc[idx[i]] += dx[i]
+        if not math.isfinite(dx[i]):
+            big = np.inf
+        big = max(big, abs(dx[i]) * bp)
+    return big
+
+
+@njit(cache=True)
+def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
+                 presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
+    """Integrate nsteps steps of size h from state (q0, v0, a0 pseudo-acc, acc0 = ddq).
+
+    QD, DQD, DDQD, FF: (nsteps, nj) desired joint motion and feed-forward at t0 + (k+1) h.
+    presc: (nj,) bool, joints driven kinematically (q_M = q_A = q_d).  Stores every out_every-th
+    step.  Returns (Q, V, ACC, TAU, q, v, a, acc, status, k_fail, worst) with status OK,
+    NEWTON_FAILED or NOT_FINITE at step k_fail, worst = index of the largest |state| component.
+    """
+    n = q0.size
+    nj = kp.size
+    free = np.ones(n, np.bool_)
+    for j in range(nj):
+        if presc[j]:
+            free[j] = False
+            free[nj + j] = False
+    idx = np.nonzero(free)[0]
+    nf = idx.size
+    bp = h * h * beta * (1.0 - af) / (1.0 - am)
+    gp = h * gamma * (1.0 - af) / (1.0 - am)
+    W = (idx, np.zeros((nf, nf)), np.zeros(nf, np.int64), np.zeros(nf), Kt, Ct, gp, bp)
+    return genalpha_loop(_direct_newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF,
+                         kp, kd, tau_max, presc, am, af, beta, gamma, tol, maxit)
 
 
 @njit(cache=True)

@@ -21,6 +21,8 @@ gear spring).  The arrays come from model.build_model (a ModelData named tuple).
 write into preallocated arrays (no temporaries), which is what makes one evaluation ~10 us.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -33,10 +35,17 @@ def _cross(a, b):
 @njit(cache=True)
 def _rot_axis(axis, angle):
     """Rodrigues rotation matrix about the unit vector axis."""
+    R = np.empty((3, 3))
+    _rot_axis_into(axis, angle, R)
+    return R
+
+
+@njit(cache=True)
+def _rot_axis_into(axis, angle, R):
+    """_rot_axis written into R (no allocation)."""
     c, s = np.cos(angle), np.sin(angle)
     x, y, z = axis[0], axis[1], axis[2]
     C = 1.0 - c
-    R = np.empty((3, 3))
     R[0, 0] = c + x * x * C
     R[0, 1] = x * y * C - z * s
     R[0, 2] = x * z * C + y * s
@@ -46,7 +55,6 @@ def _rot_axis(axis, angle):
     R[2, 0] = z * x * C - y * s
     R[2, 1] = z * y * C + x * s
     R[2, 2] = c + z * z * C
-    return R
 
 
 @njit(cache=True)
@@ -112,15 +120,11 @@ def _offset(r, A, w, JT, JR, aT, aR, p, ncol, o_r, o_JT, o_aT):
 
 
 @njit(cache=True)
-def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
-                o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
-    """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
-
-    qe, dqe: the link's elastic coordinates at columns col0 .. col0 + ne - 1 of z; outputs must not
-    alias the root-frame inputs.  S: scratch (3 + 3 + ne, max(ne, 3)).
-    """
+def _ritz_sums(qe, dqe, G, Phi, H, Hq):
+    """The Ritz sums of a link station: Hq = H qe (written into Hq) and
+    (q^T H q, dq^T H dq, rho_1, rho_2, drho_0, drho_1, drho_2, phi_0..2, dphi_0..2) with
+    rho_1,2 = G qe, drho = (-(H q)^T dq, G dq), phi = Phi qe, dphi = Phi dqe."""
     ne = qe.size
-    Hq = S[0]
     for i in range(ne):
         acc = 0.0
         for k in range(ne):
@@ -152,6 +156,57 @@ def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi,
         dp0 += Phi[0, i] * dqe[i]
         dp1 += Phi[1, i] * dqe[i]
         dp2 += Phi[2, i] * dqe[i]
+    return qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2
+
+
+@njit(cache=True)
+def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A, o_w, o_al):
+    """The rotation part of a link station: slice rotation (theta, -w', v') as Cardan x-y-z angles
+    phi relative to the root frame (Rrel, T into S[1:4], S[4:7]), o_A = A0 Rrel, angular velocity
+    o_w = w0 + A0 T dphi and angular acceleration o_al = al0 + w0 x (A0 T dphi) + A0 (bias + T ddphi)
+    (ddphi = 0: the bias acceleration of _link_point)."""
+    Rrel = S[1:4, :3]
+    T = S[4:7, :3]
+    _cardan_xyz(ph0, ph1, ph2, Rrel, T)
+    wr0 = T[0, 0] * dp0 + T[0, 1] * dp1 + T[0, 2] * dp2
+    wr1 = T[1, 0] * dp0 + T[1, 1] * dp1 + T[1, 2] * dp2
+    wr2 = T[2, 0] * dp0 + T[2, 1] * dp1 + T[2, 2] * dp2
+    # bias of omega_rel: (u1 dp0) x u2 dp1 + (u1 dp0 + u2 dp1) x u3 dp2, u1 = e_x
+    u20, u21, u22 = T[0, 1], T[1, 1], T[2, 1]
+    u30, u31, u32 = T[0, 2], T[1, 2], T[2, 2]
+    # e_x x u2 = (0, -u22, u21)
+    b0 = 0.0
+    b1 = -u22 * dp0 * dp1
+    b2 = u21 * dp0 * dp1
+    s0 = dp0 + u20 * dp1
+    s1 = u21 * dp1
+    s2 = u22 * dp1
+    b0 += (s1 * u32 - s2 * u31) * dp2 + T[0, 0] * ap0 + T[0, 1] * ap1 + T[0, 2] * ap2
+    b1 += (s2 * u30 - s0 * u32) * dp2 + T[1, 0] * ap0 + T[1, 1] * ap1 + T[1, 2] * ap2
+    b2 += (s0 * u31 - s1 * u30) * dp2 + T[2, 0] * ap0 + T[2, 1] * ap1 + T[2, 2] * ap2
+    aw0 = A0[0, 0] * wr0 + A0[0, 1] * wr1 + A0[0, 2] * wr2
+    aw1 = A0[1, 0] * wr0 + A0[1, 1] * wr1 + A0[1, 2] * wr2
+    aw2 = A0[2, 0] * wr0 + A0[2, 1] * wr1 + A0[2, 2] * wr2
+    o_w[0] = w0[0] + aw0
+    o_w[1] = w0[1] + aw1
+    o_w[2] = w0[2] + aw2
+    o_al[0] = al0[0] + w0[1] * aw2 - w0[2] * aw1 + A0[0, 0] * b0 + A0[0, 1] * b1 + A0[0, 2] * b2
+    o_al[1] = al0[1] + w0[2] * aw0 - w0[0] * aw2 + A0[1, 0] * b0 + A0[1, 1] * b1 + A0[1, 2] * b2
+    o_al[2] = al0[2] + w0[0] * aw1 - w0[1] * aw0 + A0[2, 0] * b0 + A0[2, 1] * b1 + A0[2, 2] * b2
+    _matmul3(A0, Rrel, o_A)
+
+
+@njit(cache=True)
+def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
+                o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
+    """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
+
+    qe, dqe: the link's elastic coordinates at columns col0 .. col0 + ne - 1 of z; outputs must not
+    alias the root-frame inputs.  S: scratch (3 + 3 + ne, max(ne, 3)).
+    """
+    ne = qe.size
+    Hq = S[0]
+    qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2 = _ritz_sums(qe, dqe, G, Phi, H, Hq)
     rho0 = xi - 0.5 * qHq
     # d = A0 rho, A0 drho, A0 brho (brho = (-dq^T H dq, 0, 0))
     d0 = A0[0, 0] * rho0 + A0[0, 1] * rho1 + A0[0, 2] * rho2
@@ -188,34 +243,8 @@ def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi,
     o_aT[2] = (aT0[2] + aR0[0] * d1 - aR0[1] * d0 + w0[0] * c1 - w0[1] * c0
                + 2.0 * (w0[0] * v1 - w0[1] * v0) - A0[2, 0] * dHd)
     # slice rotation (theta, -w', v') as Cardan x-y-z angles relative to the root frame
-    Rrel = S[1:4, :3]
+    _slice_turn(A0, w0, aR0, ph0, ph1, ph2, dp0, dp1, dp2, 0.0, 0.0, 0.0, S, o_A, o_w, o_aR)
     T = S[4:7, :3]
-    _cardan_xyz(ph0, ph1, ph2, Rrel, T)
-    wr0 = T[0, 0] * dp0 + T[0, 1] * dp1 + T[0, 2] * dp2
-    wr1 = T[1, 0] * dp0 + T[1, 1] * dp1 + T[1, 2] * dp2
-    wr2 = T[2, 0] * dp0 + T[2, 1] * dp1 + T[2, 2] * dp2
-    # bias of omega_rel: (u1 dp0) x u2 dp1 + (u1 dp0 + u2 dp1) x u3 dp2, u1 = e_x
-    u20, u21, u22 = T[0, 1], T[1, 1], T[2, 1]
-    u30, u31, u32 = T[0, 2], T[1, 2], T[2, 2]
-    # e_x x u2 = (0, -u22, u21)
-    b0 = 0.0
-    b1 = -u22 * dp0 * dp1
-    b2 = u21 * dp0 * dp1
-    s0 = dp0 + u20 * dp1
-    s1 = u21 * dp1
-    s2 = u22 * dp1
-    b0 += (s1 * u32 - s2 * u31) * dp2
-    b1 += (s2 * u30 - s0 * u32) * dp2
-    b2 += (s0 * u31 - s1 * u30) * dp2
-    aw0 = A0[0, 0] * wr0 + A0[0, 1] * wr1 + A0[0, 2] * wr2
-    aw1 = A0[1, 0] * wr0 + A0[1, 1] * wr1 + A0[1, 2] * wr2
-    aw2 = A0[2, 0] * wr0 + A0[2, 1] * wr1 + A0[2, 2] * wr2
-    o_w[0] = w0[0] + aw0
-    o_w[1] = w0[1] + aw1
-    o_w[2] = w0[2] + aw2
-    o_aR[0] = aR0[0] + w0[1] * aw2 - w0[2] * aw1 + A0[0, 0] * b0 + A0[0, 1] * b1 + A0[0, 2] * b2
-    o_aR[1] = aR0[1] + w0[2] * aw0 - w0[0] * aw2 + A0[1, 0] * b0 + A0[1, 1] * b1 + A0[1, 2] * b2
-    o_aR[2] = aR0[2] + w0[0] * aw1 - w0[1] * aw0 + A0[2, 0] * b0 + A0[2, 1] * b1 + A0[2, 2] * b2
     # JR of the link's own columns: A0 T Phi
     for i in range(ne):
         t0 = T[0, 0] * Phi[0, i] + T[0, 1] * Phi[1, i] + T[0, 2] * Phi[2, i]
@@ -224,7 +253,6 @@ def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi,
         o_JR[0, col0 + i] += A0[0, 0] * t0 + A0[0, 1] * t1 + A0[0, 2] * t2
         o_JR[1, col0 + i] += A0[1, 0] * t0 + A0[1, 1] * t1 + A0[1, 2] * t2
         o_JR[2, col0 + i] += A0[2, 0] * t0 + A0[2, 1] * t1 + A0[2, 2] * t2
-    _matmul3(A0, Rrel, o_A)
 
 
 @njit(cache=True)
@@ -366,6 +394,50 @@ def chain(q, dq, D):
     return bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, A.copy()
 
 
+class CentreLine(NamedTuple):
+    """Points along the robot at one state (chain() at zero velocity), for drawing it."""
+
+    links: list               # per link (n_slices + 2, 3): root, Gauss-slice COGs, deformed tip
+    housings: np.ndarray      # (nj, 3) housing COGs
+    ee_m: np.ndarray          # (3,) end-effector point
+    segments: np.ndarray      # (k, 2, 3) rigid connectors: base or previous tip -> housing -> link root,
+    #                           last tip -> end effector
+
+
+def _link_tips(D, root_r, root_A, qe_all):
+    """Tip of every link from its root frame: r = r_root + A_root (L - q^T H q / 2, v(L), w(L)), eq. (1)."""
+    tips = np.empty_like(root_r)
+    for lk in range(D.l_L.size):
+        e0, ne = int(D.l_e0[lk]), int(D.l_ne[lk])
+        qe = qe_all[e0:e0 + ne]
+        G = D.t_G[lk, :, :ne]
+        rho = np.array([D.l_L[lk] - 0.5 * qe @ (D.t_H[lk, :ne, :ne] @ qe), G[0] @ qe, G[1] @ qe])
+        tips[lk] = root_r[lk] + root_A[lk] @ rho
+    return tips
+
+
+def centre_line(q, D) -> CentreLine:
+    """The CentreLine of the robot at q = (q_M, q_A, q_e) (ModelData D)."""
+    nj = D.nj
+    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, np.zeros_like(q), D)
+    tips = _link_tips(D, root_r, root_A, q[2 * nj:])
+    links = [np.vstack([root_r[lk], br[first[lk]:first[lk] + D.l_np[lk]], tips[lk]]) for lk in range(D.l_L.size)]
+    # housings are the first body of each joint in chain order (joint j's housing precedes its link)
+    hidx, segs, ib, prev = [], [], 0, np.zeros(3)
+    for j in range(nj):
+        hidx.append(ib)
+        segs.append((prev, br[ib]))
+        prev = br[ib]
+        ib += 1
+        lk = D.j_link[j]
+        if lk >= 0:
+            segs.append((prev, root_r[lk]))
+            prev = tips[lk]
+            ib += int(D.l_np[lk])
+    segs.append((prev, ee_r))
+    return CentreLine(links, br[hidx], ee_r, np.array(segs))
+
+
 @njit(cache=True)
 def _tip_frame(q, D, r, A, upto):
     """Position r and orientation A (in place) of the frame before joint `upto` (upto = nj: the
@@ -499,34 +571,13 @@ def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w,
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
     ne = qe.size
     Hq = S[0]
+    qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2 = _ritz_sums(qe, dqe, G, Phi, H, Hq)
+    ar0 = ar1 = ar2 = 0.0
+    ap0 = ap1 = ap2 = 0.0
     for i in range(ne):
-        acc = 0.0
-        for k in range(ne):
-            acc += H[i, k] * qe[k]
-        Hq[i] = acc
-    qHq = dHd = 0.0
-    rho1 = rho2 = dr0 = dr1 = dr2 = ar0 = ar1 = ar2 = 0.0
-    ph0 = ph1 = ph2 = dp0 = dp1 = dp2 = ap0 = ap1 = ap2 = 0.0
-    for i in range(ne):
-        qHq += qe[i] * Hq[i]
-        acc = 0.0
-        for k in range(ne):
-            acc += H[i, k] * dqe[k]
-        dHd += dqe[i] * acc
-        rho1 += G[0, i] * qe[i]
-        rho2 += G[1, i] * qe[i]
-        dr0 -= Hq[i] * dqe[i]
-        dr1 += G[0, i] * dqe[i]
-        dr2 += G[1, i] * dqe[i]
         ar0 -= Hq[i] * ddqe[i]
         ar1 += G[0, i] * ddqe[i]
         ar2 += G[1, i] * ddqe[i]
-        ph0 += Phi[0, i] * qe[i]
-        ph1 += Phi[1, i] * qe[i]
-        ph2 += Phi[2, i] * qe[i]
-        dp0 += Phi[0, i] * dqe[i]
-        dp1 += Phi[1, i] * dqe[i]
-        dp2 += Phi[2, i] * dqe[i]
         ap0 += Phi[0, i] * ddqe[i]
         ap1 += Phi[1, i] * ddqe[i]
         ap2 += Phi[2, i] * ddqe[i]
@@ -550,33 +601,7 @@ def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w,
               + A0[1, 0] * ar0 + A0[1, 1] * ar1 + A0[1, 2] * ar2)
     o_a[2] = (a0[2] + al0[0] * d1 - al0[1] * d0 + w0[0] * c1 - w0[1] * c0 + 2.0 * (w0[0] * v1 - w0[1] * v0)
               + A0[2, 0] * ar0 + A0[2, 1] * ar1 + A0[2, 2] * ar2)
-    Rrel = S[1:4, :3]
-    T = S[4:7, :3]
-    _cardan_xyz(ph0, ph1, ph2, Rrel, T)
-    wr0 = T[0, 0] * dp0 + T[0, 1] * dp1 + T[0, 2] * dp2
-    wr1 = T[1, 0] * dp0 + T[1, 1] * dp1 + T[1, 2] * dp2
-    wr2 = T[2, 0] * dp0 + T[2, 1] * dp1 + T[2, 2] * dp2
-    u20, u21, u22 = T[0, 1], T[1, 1], T[2, 1]
-    u30, u31, u32 = T[0, 2], T[1, 2], T[2, 2]
-    b0 = 0.0
-    b1 = -u22 * dp0 * dp1
-    b2 = u21 * dp0 * dp1
-    s0 = dp0 + u20 * dp1
-    s1 = u21 * dp1
-    s2 = u22 * dp1
-    b0 += (s1 * u32 - s2 * u31) * dp2 + T[0, 0] * ap0 + T[0, 1] * ap1 + T[0, 2] * ap2
-    b1 += (s2 * u30 - s0 * u32) * dp2 + T[1, 0] * ap0 + T[1, 1] * ap1 + T[1, 2] * ap2
-    b2 += (s0 * u31 - s1 * u30) * dp2 + T[2, 0] * ap0 + T[2, 1] * ap1 + T[2, 2] * ap2
-    aw0 = A0[0, 0] * wr0 + A0[0, 1] * wr1 + A0[0, 2] * wr2
-    aw1 = A0[1, 0] * wr0 + A0[1, 1] * wr1 + A0[1, 2] * wr2
-    aw2 = A0[2, 0] * wr0 + A0[2, 1] * wr1 + A0[2, 2] * wr2
-    o_w[0] = w0[0] + aw0
-    o_w[1] = w0[1] + aw1
-    o_w[2] = w0[2] + aw2
-    o_al[0] = al0[0] + w0[1] * aw2 - w0[2] * aw1 + A0[0, 0] * b0 + A0[0, 1] * b1 + A0[0, 2] * b2
-    o_al[1] = al0[1] + w0[2] * aw0 - w0[0] * aw2 + A0[1, 0] * b0 + A0[1, 1] * b1 + A0[1, 2] * b2
-    o_al[2] = al0[2] + w0[0] * aw1 - w0[1] * aw0 + A0[2, 0] * b0 + A0[2, 1] * b1 + A0[2, 2] * b2
-    _matmul3(A0, Rrel, o_A)
+    _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A, o_w, o_al)
 
 
 @njit(cache=True)

@@ -167,6 +167,22 @@ def build_model(robot, *, stiffening: bool | None = None) -> Model:
 
 
 @njit(cache=True)
+def cog_force(m, I, w, aT, aR, g):
+    """Inertial force minus gravity of a mass element at its COG, (f, n) = (m (a_T - g),
+    I a_R + w x I w) (the projection equation's per-body term), as six scalars."""
+    f0 = m * (aT[0] - g[0])
+    f1 = m * (aT[1] - g[1])
+    f2 = m * (aT[2] - g[2])
+    Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
+    Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
+    Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
+    n0 = I[0, 0] * aR[0] + I[0, 1] * aR[1] + I[0, 2] * aR[2] + w[1] * Iw2 - w[2] * Iw1
+    n1 = I[1, 0] * aR[0] + I[1, 1] * aR[1] + I[1, 2] * aR[2] + w[2] * Iw0 - w[0] * Iw2
+    n2 = I[2, 0] * aR[0] + I[2, 1] * aR[1] + I[2, 2] * aR[2] + w[0] * Iw1 - w[1] * Iw0
+    return f0, f1, f2, n0, n1, n2
+
+
+@njit(cache=True)
 def mechanical_mass_and_bias(q, dq, D):
     """M_zz (nz, nz) and h_z (nz,) (inertial bias minus gravity) of the mechanical coordinates z.
 
@@ -184,19 +200,7 @@ def mechanical_mass_and_bias(q, dq, D):
         JT = bJT[b]
         JR = bJR[b]
         L = bL[b]
-        I = bI[b]
-        w = bw[b]
-        aR = baR[b]
-        m = bm[b]
-        f0 = m * (baT[b, 0] - g[0])
-        f1 = m * (baT[b, 1] - g[1])
-        f2 = m * (baT[b, 2] - g[2])
-        Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
-        Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
-        Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
-        r0 = I[0, 0] * aR[0] + I[0, 1] * aR[1] + I[0, 2] * aR[2] + w[1] * Iw2 - w[2] * Iw1
-        r1 = I[1, 0] * aR[0] + I[1, 1] * aR[1] + I[1, 2] * aR[2] + w[2] * Iw0 - w[0] * Iw2
-        r2 = I[2, 0] * aR[0] + I[2, 1] * aR[1] + I[2, 2] * aR[2] + w[0] * Iw1 - w[1] * Iw0
+        f0, f1, f2, r0, r1, r2 = cog_force(bm[b], bI[b], bw[b], baT[b], baR[b], g)
         row = 6 * b
         for part in range(2):
             c_lo = 0 if part == 0 else nj

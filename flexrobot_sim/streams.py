@@ -94,8 +94,9 @@ def run_metadata(result, *, t_task_s=None, J_osc_m=None) -> dict[str, dict[str, 
     }
 
 
-def _rows(chunk) -> dict[str, np.ndarray]:
-    """The per-sample arrays of a chunk that the streams need, (n, c) each."""
+def sample_rows(chunk) -> dict[str, np.ndarray]:
+    """The per-sample arrays of a chunk (SimResult or stream() chunk) that the streams need, (n, c)
+    each, keyed by the names TRAJECTORY_STREAMS maps the message fields to."""
     rows = {a: np.asarray(getattr(chunk, a), dtype=np.float64) for a in _ROW_ATTRS if not a.startswith("_")}
     err = np.asarray(chunk.ee_error_m, dtype=np.float64)
     rows["_ee"] = np.hstack([np.asarray(chunk.ee_desired_m, dtype=np.float64),
@@ -170,7 +171,7 @@ class SimStreamEncoder:
         out: list[StreamMessage] = []
         t_ns = to_ns(chunk.t_s) if chunk is not None else np.empty(0, np.int64)
         if t_ns.size:
-            rows = _rows(chunk)
+            rows = sample_rows(chunk)
             if t_ns.size > 1:
                 self._dt_ns = int(t_ns[1] - t_ns[0])
             self.J_osc_m = max(self.J_osc_m, float(chunk.J_osc_m))

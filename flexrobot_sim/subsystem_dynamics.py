@@ -47,8 +47,7 @@ from flexrobot_fatigue.errors import UserError
 
 from . import integrate
 from . import model as direct_model
-from .integrate import NEWTON_FAILED, NOT_FINITE, OK, control_torque
-from .kinematics import _link_point, _matmul3, _matvec
+from .kinematics import _link_point, _matmul3, _matvec, _rot_axis_into
 
 CHOICES = ("auto", "direct", "recursive")
 # Measured with benchmarks/dynamics_bench.py (2 cores, shapes (3, 3, 2) per link): at 1 link both
@@ -59,20 +58,14 @@ CROSSOVER_LINKS = 2
 
 # ----------------------------------------------------------------------------- spatial algebra
 @njit(cache=True)
-def _rot_axis_into(axis, angle, R):
-    """kinematics._rot_axis (Rodrigues) written into R: same arithmetic, no allocation."""
-    c, s = np.cos(angle), np.sin(angle)
-    x, y, z = axis[0], axis[1], axis[2]
-    C = 1.0 - c
-    R[0, 0] = c + x * x * C
-    R[0, 1] = x * y * C - z * s
-    R[0, 2] = x * z * C + y * s
-    R[1, 0] = y * x * C + z * s
-    R[1, 1] = c + y * y * C
-    R[1, 2] = y * z * C - x * s
-    R[2, 0] = z * x * C - y * s
-    R[2, 1] = z * y * C + x * s
-    R[2, 2] = c + z * z * C
+def _centripetal(w, c, out):
+    """out[:3] = w x (w x c): the acceleration of a point at offset c on a frame turning at w."""
+    c0 = w[1] * c[2] - w[2] * c[1]
+    c1 = w[2] * c[0] - w[0] * c[2]
+    c2 = w[0] * c[1] - w[1] * c[0]
+    out[0] = w[1] * c2 - w[2] * c1
+    out[1] = w[2] * c0 - w[0] * c2
+    out[2] = w[0] * c1 - w[1] * c0
 
 
 @njit(cache=True)
@@ -149,15 +142,7 @@ def _add_body(m, c, I, w, zT, zR, g, P, b):
         for k in range(3):
             P[3 + i, 3 + k] += I[i, k] - m * c[i] * c[k]
         P[3 + i, 3 + i] += m * cc
-    f0 = m * (zT[0] - g[0])
-    f1 = m * (zT[1] - g[1])
-    f2 = m * (zT[2] - g[2])
-    Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
-    Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
-    Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
-    n0 = I[0, 0] * zR[0] + I[0, 1] * zR[1] + I[0, 2] * zR[2] + w[1] * Iw2 - w[2] * Iw1
-    n1 = I[1, 0] * zR[0] + I[1, 1] * zR[1] + I[1, 2] * zR[2] + w[2] * Iw0 - w[0] * Iw2
-    n2 = I[2, 0] * zR[0] + I[2, 1] * zR[1] + I[2, 2] * zR[2] + w[0] * Iw1 - w[1] * Iw0
+    f0, f1, f2, n0, n1, n2 = direct_model.cog_force(m, I, w, zT, zR, g)
     b[0] += f0
     b[1] += f1
     b[2] += f2
@@ -325,12 +310,7 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
         _matvec(A, D.j_off[j], c)
         for k in range(3):
             doff[j, k] = c[k]
-        c0 = w[1] * c[2] - w[2] * c[1]
-        c1 = w[2] * c[0] - w[0] * c[2]
-        c2 = w[0] * c[1] - w[1] * c[0]
-        zj[j, 0] = w[1] * c2 - w[2] * c1
-        zj[j, 1] = w[2] * c0 - w[0] * c2
-        zj[j, 2] = w[0] * c1 - w[1] * c0
+        _centripetal(w, c, zj[j])
         rO0, rO1, rO2 = r[0] + c[0], r[1] + c[1], r[2] + c[2]
         _matmul3(A, D.j_R[j], tmp)
         _matvec(tmp, D.j_axis[j], u)
@@ -347,22 +327,14 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
         _matvec(Aj, D.h_c[j], c)
         _matmul3(Aj, D.h_I[j], tmp)
         _matmul3(tmp, Aj.T, Ib)
-        c0 = w[1] * c[2] - w[2] * c[1]
-        c1 = w[2] * c[0] - w[0] * c[2]
-        c2 = w[0] * c[1] - w[1] * c[0]
-        zT[0] = w[1] * c2 - w[2] * c1
-        zT[1] = w[2] * c0 - w[0] * c2
-        zT[2] = w[0] * c1 - w[1] * c0
+        _centripetal(w, c, zT)
         _add_body(D.h_m[j], c, Ib, w, zT, zero3, g, Mrr[j], br[j])
         lk = D.j_link[j]
         if lk >= 0:
             # link root: rigid offset l in the joint frame; its bias at zero A_O is w x (w x l)
             _matvec(Aj, D.l_off[lk], lv)
             root[0], root[1], root[2] = rO0 + lv[0], rO1 + lv[1], rO2 + lv[2]
-            c0 = w[1] * lv[2] - w[2] * lv[1]
-            c1 = w[2] * lv[0] - w[0] * lv[2]
-            c2 = w[0] * lv[1] - w[1] * lv[0]
-            aT0[0], aT0[1], aT0[2] = w[1] * c2 - w[2] * c1, w[2] * c0 - w[0] * c2, w[0] * c1 - w[1] * c0
+            _centripetal(w, lv, aT0)
             e0 = D.l_e0[lk]
             ne = D.l_ne[lk]
             qs = qv[:ne]
@@ -418,12 +390,7 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     _matvec(A, D.p_c, c)
     _matmul3(A, D.p_I, tmp)
     _matmul3(tmp, A.T, Ib)
-    c0 = w[1] * c[2] - w[2] * c[1]
-    c1 = w[2] * c[0] - w[0] * c[2]
-    c2 = w[0] * c[1] - w[1] * c[0]
-    zT[0] = w[1] * c2 - w[2] * c1
-    zT[1] = w[2] * c0 - w[0] * c2
-    zT[2] = w[0] * c1 - w[1] * c0
+    _centripetal(w, c, zT)
     _add_body(D.p_m, c, Ib, w, zT, zero3, g, Pend[nj - 1], bend[nj - 1])
 
     # --- 2. backward pass: condense each subsystem onto its parent
@@ -585,28 +552,50 @@ def accelerations(q, dq, tau_motor, D):
 
 # ----------------------------------------------------------------------------- implicit integration
 @njit(cache=True)
+def _recursive_newton(it, q, v, tau, acc_new, D, W):
+    """integrate.genalpha_loop's Newton correction by one `subsystem_solve` (genalpha_run doc)."""
+    sMMx, sMA, sAA, mM, presc, gp, bp = W
+    n = q.size
+    nj = D.nj
+    nl = D.l_L.size
+    base = 2 * nj
+    G = generalized_forces(q, v, tau, D)
+    for j in range(nj):
+        G[j] += sMMx[j] * acc_new[j] + sMA[j] * acc_new[nj + j]
+        G[nj + j] += sMA[j] * acc_new[j] + sAA[j] * acc_new[nj + j]
+    for lk in range(nl):
+        e0 = D.l_e0[lk]
+        ne = D.l_ne[lk]
+        for i in range(ne):
+            s = 0.0
+            for kk in range(ne):
+                s += (gp * D.D_el[e0 + i, e0 + kk] + bp * D.K_el[e0 + i, e0 + kk]) * acc_new[base + e0 + kk]
+            G[base + e0 + i] += s
+    y = subsystem_solve(q, v, D, G, mM, sMA, sAA, gp, bp, presc, acc_new)
+    big = 0.0
+    for i in range(n):
+        dx = y[i] - acc_new[i]
+        acc_new[i] = y[i]
+        if not math.isfinite(dx):
+            big = np.inf
+        big = max(big, abs(dx) * bp)
+    return big
+
+
+@njit(cache=True)
 def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
                  presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
     """integrate.genalpha_run with each Newton iteration done by the O(n) recursion.
 
-    Same arguments, returns and status codes.  The Newton correction dx of the acceleration solves
-    (M + gamma' C + beta' K) dx = rhs - M a with C, K the constant gear/PD/K_el/D_el tangent (built
-    here from D, kp, kd: the same matrices as the simulator's Kt, Ct, which are therefore unused);
-    since that matrix is M plus subsystem-local blocks, y = a + dx solves
-    (M + gamma' C + beta' K) y = Q - h + (gamma' C + beta' K) a, one `subsystem_solve` (M at the
-    current iterate, so no factorisation is kept between iterations).
+    Same arguments, returns and status codes (the same stepper, integrate.genalpha_loop).  The
+    Newton correction dx of the acceleration solves (M + gamma' C + beta' K) dx = rhs - M a with
+    C, K the constant gear/PD/K_el/D_el tangent (built here from D, kp, kd: the same matrices as
+    the simulator's Kt, Ct, which are therefore unused); since that matrix is M plus
+    subsystem-local blocks, y = a + dx solves (M + gamma' C + beta' K) y = Q - h + (gamma' C +
+    beta' K) a, one `subsystem_solve` (M at the current iterate, so no factorisation is kept
+    between iterations).
     """
-    n = q0.size
     nj = kp.size
-    nout = nsteps // out_every
-    Q = np.zeros((nout, n))
-    V = np.zeros((nout, n))
-    ACC = np.zeros((nout, n))
-    TAU = np.zeros((nout, nj))
-    q = q0.copy()
-    v = v0.copy()
-    a = a0.copy()
-    acc = acc0.copy()
     bp = h * h * beta * (1.0 - af) / (1.0 - am)
     gp = h * gamma * (1.0 - af) / (1.0 - am)
     sMMx = np.zeros(nj)         # shift on q_M (rotor excluded)
@@ -618,88 +607,9 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
         sMA[j] = -(gp * D.d[j] + bp * D.c[j])
         sAA[j] = gp * D.d[j] + bp * D.c[j]
         mM[j] = D.rotor[j] + sMMx[j]
-    nl = D.l_L.size
-    base = 2 * nj
-    qn = q.copy()
-    vn = v.copy()
-    tau = np.zeros(nj)
-    for k in range(nsteps):
-        qn[:] = q
-        vn[:] = v
-        an = a.copy()
-        accn = acc.copy()
-        # Newton predictor as in integrate.py: the pseudo-acceleration lags the acceleration,
-        # a_n = ddq(t_n + (alpha_m - alpha_f) h) + O(h^2), which gives the slope
-        if af > am:
-            acc_new = accn + (accn - an) / (af - am)
-        else:
-            acc_new = accn.copy()
-        converged = False
-        for _it in range(maxit):
-            anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
-            q = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
-            v = vn + h * (1.0 - gamma) * an + h * gamma * anew
-            for j in range(nj):
-                if presc[j]:
-                    q[j] = QD[k, j]
-                    q[nj + j] = QD[k, j]
-                    v[j] = DQD[k, j]
-                    v[nj + j] = DQD[k, j]
-                    acc_new[j] = DDQD[k, j]
-                    acc_new[nj + j] = DDQD[k, j]
-            tau = control_torque(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, nj)
-            G = generalized_forces(q, v, tau, D)
-            for j in range(nj):
-                G[j] += sMMx[j] * acc_new[j] + sMA[j] * acc_new[nj + j]
-                G[nj + j] += sMA[j] * acc_new[j] + sAA[j] * acc_new[nj + j]
-            for lk in range(nl):
-                e0 = D.l_e0[lk]
-                ne = D.l_ne[lk]
-                for i in range(ne):
-                    s = 0.0
-                    for kk in range(ne):
-                        s += (gp * D.D_el[e0 + i, e0 + kk] + bp * D.K_el[e0 + i, e0 + kk]) * acc_new[base + e0 + kk]
-                    G[base + e0 + i] += s
-            y = subsystem_solve(q, v, D, G, mM, sMA, sAA, gp, bp, presc, acc_new)
-            big = 0.0
-            for i in range(n):
-                dx = y[i] - acc_new[i]
-                acc_new[i] = y[i]
-                if not math.isfinite(dx):
-                    big = np.inf
-                big = max(big, abs(dx) * bp)
-            if not (big < 1e30):
-                worst = 0
-                for i in range(n):
-                    if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
-                        worst = i
-                return Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, worst
-            if big <= tol:
-                converged = True
-                break
-        if not converged:
-            worst = 0
-            for i in range(n):
-                if not math.isfinite(q[i]) or abs(q[i]) > abs(q[worst]):
-                    worst = i
-            return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, worst
-        anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
-        qf = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
-        vf = vn + h * (1.0 - gamma) * an + h * gamma * anew
-        for i in range(n):
-            free = i >= base or not presc[i % nj]
-            if free:
-                q[i] = qf[i]
-                v[i] = vf[i]
-        a = anew
-        acc = acc_new
-        if (k + 1) % out_every == 0:
-            o = (k + 1) // out_every - 1
-            Q[o] = q
-            V[o] = v
-            ACC[o] = acc
-            TAU[o] = tau
-    return Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0
+    W = (sMMx, sMA, sAA, mM, presc, gp, bp)
+    return integrate.genalpha_loop(_recursive_newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
+                                   DDQD, FF, kp, kd, tau_max, presc, am, af, beta, gamma, tol, maxit)
 
 
 # ----------------------------------------------------------------------------- selection

@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from flexrobot_fatigue import cdr, topics
+from flexrobot_fatigue.errors import UserError
 
 # Lossless streams: reliable + keep all on both ends; a slow reader then throttles the writer
 # (FastDDS blocks publish()) instead of dropping samples.
@@ -151,11 +152,14 @@ class Every:
             self.job()
 
 
-def spin_until(executor, done, *, timeout_s: float = 0.1, jobs=()) -> None:
-    """Spin until done(), running the periodic jobs between callbacks."""
+def spin_until(executor, done, *, timeout_s: float = 0.1, jobs=(), each=None) -> None:
+    """Spin until done(), calling each() (if given) after every spin and running the periodic
+    jobs between callbacks."""
     timeout_s = min([timeout_s] + [j.period_s for j in jobs])
     while not done():
         executor.spin_once(timeout_sec=timeout_s)
+        if each is not None:
+            each()
         for job in jobs:
             job()
 
@@ -209,13 +213,83 @@ class StopMarker:
             drain(executor, counter, quiet_s=0.3, max_s=3.0)
 
 
-def wait_acked(publishers, timeout_s: float = 2.0) -> None:
-    """Before exiting: let every subscriber acknowledge the last outputs (reliable delivery)."""
+def wait_acked(publishers: dict, timeout_s: float = 2.0, *, log=None, stop: StopFlag | None = None) -> None:
+    """Before exiting: let every subscriber acknowledge the last outputs (reliable delivery).
+    publishers: {topic: publisher}. After a stop request (stop given and set) wait at most 5 s;
+    with a logger, warn about each topic not acknowledged in time."""
     from rclpy.duration import Duration
 
+    if stop is not None and stop.requested:
+        timeout_s = min(timeout_s, 5.0)
     deadline = time.monotonic() + timeout_s
-    for pub in publishers:
-        pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+    for topic, pub in publishers.items():
+        acked = pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+        if not acked and log is not None:
+            log.warning(f"not all subscribers acknowledged {topic} within {timeout_s:g} s")
+
+
+def run_node(name: str, body, args=None, *, failures: tuple = (), failure_prefix: str = "failed") -> int:
+    """main() of every flexrobot node: rclpy up (common.init), a StopFlag, the node and its
+    executor (make_executor), body(node, executor, stop), then executor, node and rclpy down.
+    Exit code 0; 2 after a UserError (logged); 1 after one of `failures` (logged as
+    '<failure_prefix>: <error>'); a second Ctrl-C (KeyboardInterrupt) ends quietly with 0."""
+    import rclpy
+
+    init(args)
+    stop = StopFlag()
+    node = rclpy.create_node(name)
+    executor = make_executor(node)
+    code = 0
+    try:
+        body(node, executor, stop)
+    except UserError as exc:
+        node.get_logger().error(str(exc))
+        code = 2
+    except failures as exc:
+        node.get_logger().error(f"{failure_prefix}: {exc}")
+        code = 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def serve_until_stopped(node, executor, stop: StopFlag, work: WorkCounter, *, jobs=(), each=None,
+                        on_stop=None) -> None:
+    """The loop of the subscribing nodes: spin (spin_until with each and jobs) until SIGINT or
+    SIGTERM, call on_stop() (if given), then process exactly what had arrived by the stop
+    (StopMarker.drain)."""
+    marker = StopMarker(node)
+    spin_until(executor, lambda: stop.requested, jobs=jobs, each=each)
+    if on_stop is not None:
+        on_stop()
+    marker.drain(executor, work)
+
+
+def delivery_params(node) -> tuple[dict[str, int], float, float]:
+    """The publishing nodes' start/end parameters: (wait_for_subscribers as {topic: count},
+    wait_timeout_s, ack_timeout_s)."""
+    wait = parse_wait_spec(string_array_param(
+        node, "wait_for_subscribers", [], "start when these topics have subscribers: '<topic>=<count>'"))
+    wait_timeout_s = float(param(node, "wait_timeout_s", 30.0, "give up waiting for subscribers after, s"))
+    ack_timeout_s = float(param(node, "ack_timeout_s", 30.0, "at the end, wait this long for acknowledgements"))
+    return wait, wait_timeout_s, ack_timeout_s
+
+
+def analysis_params(node) -> dict:
+    """The fatigue-analysis parameters of the fatigue node and the lifetime monitor, as keyword
+    arguments (material, angles_deg, haigh, miner, materials_path) of their cores."""
+    from rclpy.parameter import Parameter
+
+    material = param(node, "material", "", "material for every point ('' = from the run info)")
+    angles = node.declare_parameter("angles_deg", Parameter.Type.DOUBLE_ARRAY).value
+    haigh = param(node, "haigh", "fkm", "Haigh diagram: fkm or goodman")
+    miner = param(node, "miner", "original", "Miner rule: original, elementary or haibach")
+    materials_path = param(node, "materials_file", "", "materials YAML ('' = the shipped config/materials.yaml)")
+    return dict(material=material, angles_deg=angles, haigh=haigh, miner=miner, materials_path=materials_path or None)
 
 
 def param(node, name: str, default, description: str = ""):
@@ -337,6 +411,66 @@ class StressChecker:
         s_cols = [s_idx[i] for i in order]
         t_cols = [t_idx[i] for i in order]
         return StressBatch(self.points, t_ns, msg.positions[:, s_cols], msg.positions[:, t_cols])
+
+
+class StressInput:
+    """The stress input of the analysing nodes (fatigue node, lifetime monitor): raw STRESS
+    messages that arrive before core.ready (point materials unknown) wait, up to
+    run_info_timeout_s (then the default material is used); the others go to
+    core.feed_message, whose ValueError/UserError rejects a message (counted in core.rejected,
+    logged, damage untouched); fed() runs after each accepted one. After `closing` is set,
+    arriving messages are ignored."""
+
+    def __init__(self, core, log, work: WorkCounter, run_info_timeout_s: float, fed):
+        self.core, self.log, self.work, self.fed = core, log, work, fed
+        self.run_info_timeout_s = float(run_info_timeout_s)
+        self.waiting: list = []                     # raw stress messages before the materials are known
+        self.waiting_since = None
+        self.closing = False
+
+    def on_stress(self, data) -> None:
+        if self.closing:
+            return
+        self.work.tick()
+        if not self.core.ready:
+            self.waiting.append(data)
+            self.waiting_since = self.waiting_since or time.monotonic()
+            return
+        self.feed(data)
+
+    def feed(self, data) -> None:
+        try:
+            self.core.feed_message(data)
+        except (ValueError, UserError) as exc:
+            self.core.rejected += 1
+            self.log.warning(f"rejected stress message ({exc}); damage unchanged")
+            return
+        self.fed()
+
+    def flush(self) -> None:
+        """Feed the waiting messages (call once the materials are known)."""
+        waiting, self.waiting, self.waiting_since = self.waiting, [], None
+        for data in waiting:
+            self.feed(data)
+
+    def take_run_info(self, msg) -> dict | None:
+        """A RUN_INFO message: its point materials go to the core; the parsed info, or None
+        (after a warning) when it is not a run description. The caller then flush()es."""
+        self.work.tick()
+        try:
+            info = parse_run_info(msg.data)
+        except ValueError as exc:
+            self.log.warning(f"ignoring run info: {exc}")
+            return None
+        self.core.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
+        return info
+
+    def check_timeout(self) -> None:
+        """From the periodic job: no run info after run_info_timeout_s: use the default material."""
+        if self.waiting and time.monotonic() - self.waiting_since > self.run_info_timeout_s:
+            self.log.warning(f"no run info after {self.run_info_timeout_s:g} s: using the default material")
+            self.core.point_materials = {}
+            self.flush()
 
 
 # --- run info ---------------------------------------------------------------------------------

@@ -26,7 +26,6 @@ at or before the first sample of the run starts a new run (the sim was restarted
 
 import math
 import sys
-import time
 
 import numpy as np
 
@@ -136,13 +135,7 @@ class FatigueNode:
         self.node, self.executor = node, executor
         self.log = node.get_logger()
         p = common.param
-        from rclpy.parameter import Parameter
-
-        material = p(node, "material", "", "material for every point ('' = from the run info)")
-        angles = node.declare_parameter("angles_deg", Parameter.Type.DOUBLE_ARRAY).value
-        haigh = p(node, "haigh", "fkm", "Haigh diagram: fkm or goodman")
-        miner = p(node, "miner", "original", "Miner rule: original, elementary or haibach")
-        materials_path = p(node, "materials_file", "", "materials YAML ('' = the shipped config/materials.yaml)")
+        analysis = common.analysis_params(node)
         self.rate_hz = float(p(node, "publish_rate_hz", 1.0,
                                "publish rate (wall, Hz) when there is new data; 0 = at task-cycle ends only"))
         self.warn = float(p(node, "warn_consumed", 0.5, "WARN when the consumed life reaches this fraction"))
@@ -153,14 +146,11 @@ class FatigueNode:
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
         self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
-        self.core = FatigueAnalysis(material=material, angles_deg=angles, haigh=haigh, miner=miner,
-                                    materials_path=materials_path or None)
+        self.core = FatigueAnalysis(**analysis)
         self.work = common.WorkCounter()
-        self.waiting: list = []                     # raw stress messages before the materials are known
-        self.waiting_since = None
+        self.input = common.StressInput(self.core, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.cycle_ends: list[tuple[int, str]] = []
         self.dirty = False
-        self.closing = False
         self.published = 0
 
         from diagnostic_msgs.msg import DiagnosticArray
@@ -172,7 +162,7 @@ class FatigueNode:
         if self.replay_file:
             self._replay()
         else:
-            node.create_subscription(JointTrajectory, topics.STRESS, self._on_stress, common.stream_qos(), raw=True)
+            node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, common.stream_qos(), raw=True)
             node.create_subscription(Header, topics.TASK_CYCLE, self._on_cycle, common.stream_qos(), raw=True)
             node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
         self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
@@ -196,43 +186,18 @@ class FatigueNode:
         self.publish()
 
     def _on_run_info(self, msg) -> None:
-        self.work.tick()
-        try:
-            info = common.parse_run_info(msg.data)
-        except ValueError as exc:
-            self.log.warning(f"ignoring run info: {exc}")
+        info = self.input.take_run_info(msg)
+        if info is None:
             return
-        self.core.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
         if self.core.checker.points is None and info.get("stress_points"):
             self.core.checker.set_points(info["stress_points"])
-        self._flush_waiting()
+        self.input.flush()
         if info.get("final"):
             self.publish()
 
-    def _on_stress(self, data) -> None:
-        if self.closing:
-            return
-        self.work.tick()
-        if not self.core.ready:
-            self.waiting.append(data)
-            self.waiting_since = self.waiting_since or time.monotonic()
-            return
-        self._feed(data)
-
-    def _feed(self, data) -> None:
-        try:
-            self.core.feed_message(data)
-        except (ValueError, UserError) as exc:
-            self.core.rejected += 1
-            self.log.warning(f"rejected stress message ({exc}); damage unchanged")
-            return
+    def _fed(self) -> None:
         self.dirty = True
         self._check_cycles()
-
-    def _flush_waiting(self) -> None:
-        waiting, self.waiting, self.waiting_since = self.waiting, [], None
-        for data in waiting:
-            self._feed(data)
 
     def _on_cycle(self, data) -> None:
         self.work.tick()
@@ -252,10 +217,7 @@ class FatigueNode:
             self.log.info(f"task cycle {index} ended at t = {end_ns / 1e9:.3f} s: " + self._summary())
 
     def _on_timer(self) -> None:
-        if self.waiting and time.monotonic() - self.waiting_since > self.run_info_timeout_s:
-            self.log.warning(f"no run info after {self.run_info_timeout_s:g} s: using the default material")
-            self.core.point_materials = {}
-            self._flush_waiting()
+        self.input.check_timeout()
         if self.rate_hz > 0 and (self.dirty or self.replay_file):
             self.publish()
 
@@ -291,42 +253,25 @@ class FatigueNode:
         self.published += 1
 
     def finish(self) -> None:
-        if self.waiting:
+        if self.input.waiting:
             self.core.point_materials = self.core.point_materials or {}
-            self._flush_waiting()
+            self.input.flush()
         if self.core.accs:
             self.publish()
             self.log.info(f"final ({self.core.samples} samples, {self.core.rejected} rejected messages): "
                           + self._summary())
 
 
-def main(args=None):
-    import rclpy
+def _serve(node, executor, stop) -> None:
+    fat = FatigueNode(node, executor)
+    common.serve_until_stopped(node, executor, stop, fat.work, jobs=fat.jobs)
+    fat.input.closing = True
+    fat.finish()
+    common.wait_acked({topics.FATIGUE: fat.pub_fatigue, topics.DIAGNOSTICS: fat.pub_diag})
 
-    common.init(args)
-    stop = common.StopFlag()
-    node = rclpy.create_node("fatigue_node")
-    executor = common.make_executor(node)
-    code = 0
-    fat = None
-    try:
-        fat = FatigueNode(node, executor)
-        marker = common.StopMarker(node)
-        common.spin_until(executor, lambda: stop.requested, jobs=fat.jobs)
-        marker.drain(executor, fat.work)
-        fat.closing = True
-        fat.finish()
-        common.wait_acked([fat.pub_fatigue, fat.pub_diag])
-    except UserError as exc:
-        node.get_logger().error(str(exc))
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+def main(args=None):
+    return common.run_node("fatigue_node", _serve, args)
 
 
 if __name__ == "__main__":

@@ -166,8 +166,6 @@ class ServiceLife:
 
 class MonitorNode:
     def __init__(self, node):
-        from rclpy.parameter import Parameter
-
         from flexrobot_fatigue import state_file
 
         self.node = node
@@ -175,11 +173,7 @@ class MonitorNode:
         p = common.param
         self.path = p(node, "state_file", "lifetime_state.json", "where the service-life state is persisted")
         design = float(p(node, "design_life_s", 20000 * 3600.0, "design service life, s (0 = none)"))
-        material = p(node, "material", "", "material for every point ('' = from the run info)")
-        angles = node.declare_parameter("angles_deg", Parameter.Type.DOUBLE_ARRAY).value
-        haigh = p(node, "haigh", "fkm", "Haigh diagram: fkm or goodman")
-        miner = p(node, "miner", "original", "Miner rule: original, elementary or haibach")
-        materials_path = p(node, "materials_file", "", "materials YAML ('' = the shipped config/materials.yaml)")
+        analysis = common.analysis_params(node)
         self.warn = float(p(node, "warn_consumed", 0.8, "WARN when the consumed life fraction reaches this"))
         self.error = float(p(node, "error_consumed", 1.0, "ERROR when the consumed life fraction reaches this"))
         self.rate_hz = float(p(node, "publish_rate_hz", 1.0, "republish rate (wall, Hz)"))
@@ -187,18 +181,15 @@ class MonitorNode:
         self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
-        self.life = ServiceLife(material=material, angles_deg=angles, haigh=haigh, miner=miner,
-                                materials_path=materials_path or None, design_life_s=design)
+        self.life = ServiceLife(**analysis, design_life_s=design)
         self._save = state_file.save_state
         saved = state_file.load_state(self.path)
         if saved is not None:
             self.life.restore(saved)
             self.log.info(f"resumed from {self.path}: {self.life.runs} run(s), {self.life.samples} samples")
         self.work = common.WorkCounter()
-        self.waiting: list = []
-        self.waiting_since = None
+        self.input = common.StressInput(self.life, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.dirty = False
-        self.closing = False
         self.saves = 0
 
         from diagnostic_msgs.msg import DiagnosticArray
@@ -207,50 +198,20 @@ class MonitorNode:
 
         self.pub_life = node.create_publisher(JointTrajectory, topics.LIFETIME, common.output_qos())
         self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, common.output_qos())
-        node.create_subscription(JointTrajectory, topics.STRESS, self._on_stress, common.stream_qos(), raw=True)
+        node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, common.stream_qos(), raw=True)
         node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
         self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
 
     def _on_timer(self) -> None:
-        if self.waiting and time.monotonic() - self.waiting_since > self.run_info_timeout_s:
-            self.log.warning(f"no run info after {self.run_info_timeout_s:g} s: using the default material")
-            self.life.point_materials = {}
-            self._flush_waiting()
+        self.input.check_timeout()
         if self.rate_hz > 0:
             self.publish()
 
-    def _flush_waiting(self) -> None:
-        waiting, self.waiting, self.waiting_since = self.waiting, [], None
-        for data in waiting:
-            self._feed(data)
-
     def _on_run_info(self, msg) -> None:
-        self.work.tick()
-        try:
-            info = common.parse_run_info(msg.data)
-        except ValueError as exc:
-            self.log.warning(f"ignoring run info: {exc}")
-            return
-        self.life.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
-        self._flush_waiting()
+        if self.input.take_run_info(msg) is not None:
+            self.input.flush()
 
-    def _on_stress(self, data) -> None:
-        if self.closing:
-            return
-        self.work.tick()
-        if not self.life.ready:
-            self.waiting.append(data)
-            self.waiting_since = self.waiting_since or time.monotonic()
-            return
-        self._feed(data)
-
-    def _feed(self, data) -> None:
-        try:
-            self.life.feed_message(data)
-        except (ValueError, UserError) as exc:
-            self.life.rejected += 1
-            self.log.warning(f"rejected stress message ({exc}); damage unchanged")
-            return
+    def _fed(self) -> None:
         self.dirty = True
 
     def update(self, executor) -> None:
@@ -292,41 +253,20 @@ class MonitorNode:
         self.pub_diag.publish(arr)
 
 
-def main(args=None):
-    import rclpy
+def _serve(node, executor, stop) -> None:
+    mon = MonitorNode(node)
+    common.serve_until_stopped(node, executor, stop, mon.work, jobs=mon.jobs, each=lambda: mon.update(executor))
+    mon.input.closing = True
+    mon.persist()
+    mon.publish()
+    common.wait_acked({topics.LIFETIME: mon.pub_life, topics.DIAGNOSTICS: mon.pub_diag})
+    st = mon.life.status()
+    node.get_logger().info(f"stopped: damage {st['damage_max']:.4g} at {st['critical_point'] or '-'}, "
+                           f"consumed {st['consumed_fraction']:.4g}, {mon.saves} saves to {mon.path}")
 
-    common.init(args)
-    stop = common.StopFlag()
-    node = rclpy.create_node("lifetime_monitor")
-    executor = common.make_executor(node)
-    code = 0
-    mon = None
-    try:
-        mon = MonitorNode(node)
-        marker = common.StopMarker(node)
-        while not stop.requested:
-            executor.spin_once(timeout_sec=0.1)
-            mon.update(executor)
-            for job in mon.jobs:
-                job()
-        marker.drain(executor, mon.work)
-        mon.closing = True
-        mon.persist()
-        mon.publish()
-        common.wait_acked([mon.pub_life, mon.pub_diag])
-        st = mon.life.status()
-        node.get_logger().info(f"stopped: damage {st['damage_max']:.4g} at {st['critical_point'] or '-'}, "
-                               f"consumed {st['consumed_fraction']:.4g}, {mon.saves} saves to {mon.path}")
-    except UserError as exc:
-        node.get_logger().error(str(exc))
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+def main(args=None):
+    return common.run_node("lifetime_monitor", _serve, args)
 
 
 if __name__ == "__main__":

@@ -49,15 +49,13 @@ class PlayerNode:
         self.only = common.string_array_param(node, "topics", [], "topics to play (default: all)")
         self.clock = bool(p(node, "clock", True, "publish /clock (synthesised from log times if not recorded)"))
         self.clock_period_s = float(p(node, "clock_period_s", 0.01, "synthesised /clock period, sim s"))
-        self.wait = common.parse_wait_spec(common.string_array_param(
-            node, "wait_for_subscribers", [], "start when these topics have subscribers: '<topic>=<count>'"))
-        self.wait_timeout_s = float(p(node, "wait_timeout_s", 30.0, "give up waiting for subscribers after, s"))
-        self.ack_timeout_s = float(p(node, "ack_timeout_s", 30.0, "at the end, wait this long for acknowledgements"))
+        self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
         if not self.path:
             raise UserError("player_node needs the parameter bag (an MCAP file)")
         if self.rate < 0:
             raise UserError(f"player_node parameter rate = {self.rate} must be >= 0")
         self.published = 0
+        self.pubs: dict = {}            # topic -> publisher, made by run()
 
     def run(self) -> None:
         from mcap.exceptions import McapError
@@ -130,38 +128,15 @@ class PlayerNode:
         wall = time.monotonic() - wall0
         self.log.info(f"played {self.published} messages in {wall:.3f} s")
 
-    def wait_acked(self) -> None:
-        from rclpy.duration import Duration
 
-        timeout = min(self.ack_timeout_s, 5.0) if self.stop.requested else self.ack_timeout_s
-        deadline = time.monotonic() + timeout
-        for topic, pub in getattr(self, "pubs", {}).items():
-            if not pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic()))):
-                self.log.warning(f"not all subscribers acknowledged {topic} within {timeout:g} s")
+def _serve(node, executor, stop) -> None:
+    player = PlayerNode(node, executor, stop)
+    player.run()
+    common.wait_acked(player.pubs, player.ack_timeout_s, log=player.log, stop=stop)
 
 
 def main(args=None):
-    import rclpy
-
-    common.init(args)
-    stop = common.StopFlag()
-    node = rclpy.create_node("player_node")
-    executor = common.make_executor(node)
-    code = 0
-    try:
-        player = PlayerNode(node, executor, stop)
-        player.run()
-        player.wait_acked()
-    except UserError as exc:
-        node.get_logger().error(str(exc))
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return common.run_node("player_node", _serve, args)
 
 
 if __name__ == "__main__":

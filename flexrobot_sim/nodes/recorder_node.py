@@ -227,34 +227,19 @@ class RecorderNode:
                           f"no loss detected")
 
 
-def main(args=None):
-    import rclpy
-
-    common.init(args)
-    stop = common.StopFlag()
-    node = rclpy.create_node("recorder_node")
-    executor = common.make_executor(node)
-    rec = None
-    code = 0
+def _serve(node, executor, stop) -> None:
+    rec = RecorderNode(node, executor)
     try:
-        rec = RecorderNode(node, executor)
-        marker = common.StopMarker(node)
-        common.spin_until(executor, lambda: stop.requested, jobs=rec.jobs)
-        node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing")
-        marker.drain(executor, rec.work)
+        common.serve_until_stopped(
+            node, executor, stop, rec.work, jobs=rec.jobs,
+            on_stop=lambda: node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing"))
         rec.closing = True
-    except UserError as exc:
-        node.get_logger().error(str(exc))
-        code = 2
-    except KeyboardInterrupt:
-        pass
     finally:
-        if rec is not None:
-            rec.close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        rec.close()            # also after an error or a second Ctrl-C: the file stays valid
+
+
+def main(args=None):
+    return common.run_node("recorder_node", _serve, args)
 
 
 if __name__ == "__main__":

@@ -33,10 +33,7 @@ class SimNode:
         self.cycles = int(p(node, "cycles", 1, "task cycles to run; 0 = loop forever"))
         self.batch_size = int(p(node, "batch_size", streams.DEFAULT_BATCH, "samples per message"))
         self.chunk_s = float(p(node, "chunk_s", 0.1, "simulated time per integration chunk, s"))
-        self.wait = common.parse_wait_spec(common.string_array_param(
-            node, "wait_for_subscribers", [], "start when these topics have subscribers: '<topic>=<count>'"))
-        self.wait_timeout_s = float(p(node, "wait_timeout_s", 30.0, "give up waiting for subscribers after, s"))
-        self.ack_timeout_s = float(p(node, "ack_timeout_s", 30.0, "at the end, wait this long for acknowledgements"))
+        self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
         for name, value, ok in (("rate_hz", self.rate_hz, self.rate_hz > 0), ("real_time_factor", self.rtf, self.rtf >= 0),
                                 ("cycles", self.cycles, self.cycles >= 0), ("batch_size", self.batch_size, self.batch_size >= 1),
                                 ("chunk_s", self.chunk_s, self.chunk_s > 0)):
@@ -118,43 +115,17 @@ class SimNode:
         for msg in batch:
             self._publish(msg)
 
-    def wait_acked(self) -> None:
-        """Block until every subscriber acknowledged everything (reliable), so exiting loses nothing."""
-        from rclpy.duration import Duration
 
-        timeout = min(self.ack_timeout_s, 5.0) if self.stop.requested else self.ack_timeout_s
-        deadline = time.monotonic() + timeout
-        for topic, pub in self.pubs.items():
-            left = max(0.0, deadline - time.monotonic())
-            if not pub.wait_for_all_acked(Duration(seconds=left)):
-                self.log.warning(f"not all subscribers acknowledged {topic} within {timeout:g} s")
+def _serve(node, executor, stop) -> None:
+    sim = SimNode(node, executor, stop)
+    sim.run()
+    common.wait_acked(sim.pubs, sim.ack_timeout_s, log=sim.log, stop=stop)
 
 
 def main(args=None):
-    import rclpy
-
-    common.init(args)
-    stop = common.StopFlag()
-    node = rclpy.create_node("sim_node")
-    executor = common.make_executor(node)
-    code = 0
-    try:
-        sim = SimNode(node, executor, stop)
-        sim.run()
-        sim.wait_acked()
-    except UserError as exc:
-        node.get_logger().error(str(exc))
-        code = 2
-    except (ValueError, ArithmeticError, RuntimeError) as exc:     # e.g. the integrator diverged
-        node.get_logger().error(f"simulation failed: {exc}")
-        code = 1
-    except KeyboardInterrupt:
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # ValueError/ArithmeticError/RuntimeError: e.g. the integrator diverged
+    return common.run_node("sim_node", _serve, args, failures=(ValueError, ArithmeticError, RuntimeError),
+                           failure_prefix="simulation failed")
 
 
 if __name__ == "__main__":

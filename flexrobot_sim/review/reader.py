@@ -215,7 +215,7 @@ def run_from_result(result, name: str = "simulation") -> RunData:
     topics, channel names and arrays as write_run_mcap writes (flexrobot_sim.streams)."""
     from flexrobot_sim import streams as sim_streams
 
-    rows = sim_streams._rows(result)
+    rows = sim_streams.sample_rows(result)
     names = {"joint_names": list(result.joint_names), "elastic_names": list(result.elastic_names),
              "section_load_names": list(result.section_load_names),
              "_stress_channels": topics.stress_channels(result.stress_point_names)}

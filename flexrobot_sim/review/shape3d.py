@@ -9,7 +9,7 @@ Entities (z up, m):
 - ``robot/housings``     joint housing centres of mass
 - ``robot/ee/displayed`` end effector of the displayed (exaggerated) robot
 The robot comes from the run's own description (META_RUN robot_yaml) through the simulator's
-model (flexrobot_sim.model.build_model, flexrobot_sim.kinematics.chain).
+model (flexrobot_sim.model.build_model, flexrobot_sim.kinematics.centre_line).
 """
 
 from __future__ import annotations
@@ -179,47 +179,12 @@ def _columns(stream, names, t):
     return np.column_stack([np.interp(t, stream.t_s, vals[:, k]) for k in range(len(idx))])
 
 
-def _tips(D, root_r, root_A, qe_all):
-    """Tip of every link from its root frame: r = r_root + A_root (L - q^T H q / 2, v(L), w(L)), eq. (1)."""
-    tips = np.empty_like(root_r)
-    for lk in range(D.l_L.size):
-        e0, ne = int(D.l_e0[lk]), int(D.l_ne[lk])
-        qe = qe_all[e0:e0 + ne]
-        G = D.t_G[lk, :, :ne]
-        rho = np.array([D.l_L[lk] - 0.5 * qe @ (D.t_H[lk, :ne, :ne] @ qe), G[0] @ qe, G[1] @ qe])
-        tips[lk] = root_r[lk] + root_A[lk] @ rho
-    return tips
-
-
 def _pose(q_A, q_e, D):
-    """Link point lists, housings and EE from the model's chain at (q_A, q_e), zero velocity."""
-    from flexrobot_sim.kinematics import chain
+    """Link point lists, housings, EE and rigid connectors at (q_A, q_e) (kinematics.centre_line)."""
+    from flexrobot_sim.kinematics import centre_line
 
-    nj = D.nj
-    q = np.concatenate([q_A, q_A, q_e])
-    out = chain(q, np.zeros_like(q), D)
-    # chain returns (per-body arrays..., ncA, ncE, first, root_r, root_A, ee_r, A): take the tail by
-    # position and the body COGs as the first (n_bodies, 3) array (documented order: m, I, ..., r, w, ...)
-    first, root_r, root_A, ee_r = out[-5], out[-4], out[-3], out[-2]
-    nb = out[0].shape[0]
-    br = next(o for o in out if np.shape(o) == (nb, 3))
-    tips = _tips(D, root_r, root_A, q_e)
-    links = [np.vstack([root_r[lk], br[first[lk]:first[lk] + D.l_np[lk]], tips[lk]]) for lk in range(D.l_L.size)]
-    # housings are the first body of each joint in chain order (joint j's housing precedes its link);
-    # rigid connectors join the previous tip (the base at first) -> housing -> link root, last tip -> EE
-    hidx, segs, ib, prev = [], [], 0, np.zeros(3)
-    for j in range(nj):
-        hidx.append(ib)
-        segs.append((prev, br[ib]))
-        prev = br[ib]
-        ib += 1
-        lk = D.j_link[j]
-        if lk >= 0:
-            segs.append((prev, root_r[lk]))
-            prev = tips[lk]
-            ib += int(D.l_np[lk])
-    segs.append((prev, ee_r))
-    return links, br[hidx], ee_r, np.array(segs)
+    cl = centre_line(np.concatenate([q_A, q_A, q_e]), D)
+    return cl.links, cl.housings, cl.ee_m, cl.segments
 
 
 def deformed_frames(run: RunData, *, exaggeration: float | None, frame_rate_hz: float, model=None):
