@@ -11,10 +11,9 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import yaml
-
 from .errors import UserError
 from .paths import config_file
+from .yaml_file import read_yaml
 
 DEFAULT_MATERIAL = "S355"     # used when neither --material nor the MCAP names one
 
@@ -102,18 +101,7 @@ def _material_from_entry(name: str, entry, path) -> Material:
 def load_materials(path: str | None = None) -> dict[str, Material]:
     """All materials of a materials file (default: the shipped config/materials.yaml)."""
     p = Path(path) if path is not None else default_materials_path()
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError(f"materials file {str(p)!r} not found") from None
-    except OSError as exc:
-        raise UserError(f"cannot read materials file {str(p)!r}: {exc.strerror}") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        line = getattr(getattr(exc, "problem_mark", None), "line", None)
-        at = f" at line {line + 1}" if line is not None else ""
-        raise UserError(f"materials file {str(p)!r} is not valid YAML{at}") from None
+    doc = read_yaml(p, "materials")
     if not isinstance(doc, dict) or not isinstance(doc.get("materials"), dict) or not doc["materials"]:
         raise UserError(f"materials file {str(p)!r} needs a top-level mapping 'materials:' of name -> keys")
     return {str(name): _material_from_entry(str(name), entry, p) for name, entry in doc["materials"].items()}

@@ -42,17 +42,11 @@ def register(subparsers):
 
 
 def _params_file(path: str | None) -> Path:
-    import yaml
-
     from flexrobot_fatigue.paths import config_file
+    from flexrobot_fatigue.yaml_file import read_yaml
 
     p = Path(path) if path else config_file("nodes.yaml")
-    if not p.is_file():
-        raise UserError(f"parameter file {str(p)!r} not found")
-    try:
-        doc = yaml.safe_load(p.read_text())
-    except yaml.YAMLError:
-        raise UserError(f"parameter file {str(p)!r} is not valid YAML") from None
+    doc = read_yaml(p, "parameter")
     if not isinstance(doc, dict):
         raise UserError(f"parameter file {str(p)!r} must map node names to ros__parameters")
     return p

@@ -26,6 +26,7 @@ import yaml
 
 from flexrobot_fatigue.errors import UserError
 from flexrobot_fatigue.paths import config_file
+from flexrobot_fatigue.yaml_file import read_yaml
 
 from . import shape_functions
 from .gearbox import Gearbox
@@ -473,18 +474,7 @@ def load_robot(path: str | None = None, overrides: dict | list[str] = ()) -> Rob
     """Read a robot YAML (default: the shipped config/robot.yaml), apply dotted-key overrides
     (dict key -> value or 'KEY=VALUE' strings, list indices 1-based) and validate."""
     p = Path(path) if path is not None else config_file(DEFAULT_ROBOT)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError(f"robot file {str(p)!r} not found") from None
-    except OSError as exc:
-        raise UserError(f"cannot read robot file {str(p)!r}: {exc.strerror}") from None
-    try:
-        spec = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise UserError(f"robot file {str(p)!r} is not valid YAML{at}") from None
+    spec = read_yaml(p, "robot")
     if not isinstance(spec, dict):
         raise UserError(f"robot file {str(p)!r} must hold a mapping (name, joints, links, ...)")
     spec = copy.deepcopy(spec)

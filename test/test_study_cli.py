@@ -63,4 +63,4 @@ def test_bad_workers_and_missing_file(tmp_path, capsys):
     code, _, err = run_cli(["-o", tmp_path / "out", "--workers", "0"], capsys)
     assert_one_line_error(code, err, "--workers")
     code, _, err = run_cli([tmp_path / "nope.yaml", "-o", tmp_path / "out"], capsys)
-    assert_one_line_error(code, err, "nope.yaml", "does not exist")
+    assert_one_line_error(code, err, "nope.yaml", "not found")

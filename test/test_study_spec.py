@@ -160,7 +160,7 @@ def test_linspace_and_hash(tmp_path):
 
 
 def test_load_study_file_errors(tmp_path):
-    with pytest.raises(UserError, match="does not exist"):
+    with pytest.raises(UserError, match="study file .* not found"):
         load_study(tmp_path / "missing.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("study: [unclosed\n")

@@ -14,10 +14,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from flexrobot_fatigue.errors import UserError
 from flexrobot_fatigue.paths import config_file
+from flexrobot_fatigue.yaml_file import read_yaml
 from flexrobot_sim.study.expr import Expression, parse_expression
 
 DEFAULT_STUDY = "study.yaml"
@@ -295,14 +294,5 @@ def parse_study(data, source: Path | None = None) -> StudySpec:
 def load_study(path: str | Path | None = None) -> StudySpec:
     """Read a study file (default: the shipped config/study.yaml)."""
     p = Path(path) if path is not None else config_file(DEFAULT_STUDY)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise UserError(f"study file {str(p)!r} does not exist") from None
-    except IsADirectoryError:
-        raise UserError(f"study file {str(p)!r} is a directory") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise UserError(f"study file {str(p)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    data = read_yaml(p, "study")
     return parse_study(data, p.resolve())
