@@ -19,13 +19,18 @@ from flexrobot_fatigue.errors import UserError
 from .review.live import add_rerun_argument
 
 
+def add_robot_arguments(parser) -> None:
+    """--robot FILE and --set KEY=VALUE, as every command that loads a robot takes them."""
+    parser.add_argument("--robot", metavar="FILE", help="robot YAML (default: the shipped config/robot.yaml)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a robot value by dotted key, lists 1-based (e.g. links.1.section.t=0.003)")
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("simulate", help="simulate the representative load case of a robot",
                               description="Simulate the PD-controlled elastic robot on its representative "
                               "pick-and-place load case; print the moved mass, J_osc and peak root stresses.")
-    p.add_argument("--robot", metavar="FILE", help="robot YAML (default: the shipped config/robot.yaml)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a robot value by dotted key, lists 1-based (e.g. links.1.section.t=0.003)")
+    add_robot_arguments(p)
     p.add_argument("-o", "--output", metavar="RUN.mcap", help="write the run as rosbag2-compatible MCAP")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
     p.add_argument("--cycles", type=int, default=None, metavar="N",
@@ -38,9 +43,7 @@ def register(subparsers) -> None:
     m = subparsers.add_parser("modes", help="eigenfrequencies of the robot linearised at a pose",
                               description="Eigenfrequencies (Hz) and mode shapes of the robot linearised "
                               "about its static equilibrium at a pose, motors held (q_M fixed).")
-    m.add_argument("--robot", metavar="FILE", help="robot YAML (default: the shipped config/robot.yaml)")
-    m.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a robot value by dotted key, lists 1-based")
+    add_robot_arguments(m)
     m.add_argument("--pose", metavar="Q1,Q2,...", help="joint angles in rad (default: first waypoint)")
     m.add_argument("--json", action="store_true", help="print frequencies and mode shapes as JSON")
     m.add_argument("--count", type=int, default=10, metavar="N", help="modes to print in text mode (default 10)")
