@@ -46,6 +46,7 @@ fatigue_node:
     replay_file: ""              # read the stresses from this MCAP instead of the topic
     run_info_timeout_s: 5.0
     hardware_id: "flexrobot"
+    feed_block_samples: 1000     # accepted samples analysed together (same result; less cost per sample)
 
 lifetime_monitor:
   ros__parameters:

@@ -71,31 +71,20 @@ _PARALLEL_MIN = 200_000   # plane-samples per chunk from which threads pay off
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
-                fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor):
-    """Advance plane p over the chunk from pos[p]; stops early (pos[p] < n) only when its stack has
-    less than a block of room, so the caller can grow the stacks and call again.
+def _feed_plane(sigma, tau, ap, bp, st, rg, buf, i, ns, prev, d, D, C, U, fresh, sigma_W, M, R_m, k, N_D, haigh,
+                miner, floor):
+    """Advance one plane (tau_phi = ap sigma + bp tau; stack st, ranges rg) over the chunk from
+    sample i; returns its new state (i, ns, prev, d, D, C, U). Stops early (i < n) only when the
+    stack has less than a block of room, so the caller can grow the stacks and call again.
 
-    pending[p] is the last sample's tau_phi and direction[p] the sign of the last non-zero
-    difference (0: no two distinct values yet). A sample turning the direction makes the previous
-    sample a reversal; reversals are found branch-free per block (a turn in noisy histories is a
-    coin flip a branch would mispredict), then counted.
+    prev is the last sample's tau_phi and d the sign of the last non-zero difference (0: no two
+    distinct values yet). A sample turning the direction makes the previous sample a reversal;
+    reversals are found branch-free per block into buf (a turn in noisy histories is a coin flip
+    a branch would mispredict), then counted. The state goes in and out as scalars: passing the
+    per-plane arrays instead cost ~0.15 us per plane and call, most of a short chunk's time.
     """
     n = sigma.shape[0]
-    cap = stacks.shape[1]
-    i = pos[p]
-    if i >= n:
-        return
-    ap = a[p]
-    bp = b[p]
-    st = stacks[p]
-    rg = ranges[p]
-    ns = nstack[p]
-    prev = pending[p]
-    d = direction[p]
-    D = damage[p]
-    C = cycles[p]
-    U = util[p]
+    cap = st.shape[0]
     if fresh and i == 0:
         prev = ap * sigma[0] + bp * tau[0]
         d = 0
@@ -108,7 +97,6 @@ def _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction,
             d = 1 if x > prev else -1
         prev = x
         i += 1
-    buf = np.empty(_BLOCK)
     dprev = float(d)
     while i < n:
         if cap - ns < _BLOCK:
@@ -129,33 +117,35 @@ def _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction,
         d = 1
     elif dprev < 0.0:
         d = -1
-    nstack[p] = ns
-    pending[p] = prev
-    direction[p] = d
-    damage[p] = D
-    cycles[p] = C
-    util[p] = U
-    pos[p] = i
+    return i, ns, prev, d, D, C, U
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _feed_parallel(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
                    fresh, sigma_W, M, R_m, k, N_D, haigh, miner):
-    """All planes over a chunk, one thread per plane (planes are independent)."""
+    """All planes over a chunk from pos, one thread per plane (planes are independent)."""
     floor = lowest_endurance_amplitude(sigma_W, M, haigh)
+    n = sigma.shape[0]
     for p in prange(a.shape[0]):
-        _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
-                    fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+        if pos[p] < n:
+            pos[p], nstack[p], pending[p], direction[p], damage[p], cycles[p], util[p] = _feed_plane(
+                sigma, tau, a[p], b[p], stacks[p], ranges[p], np.empty(_BLOCK), pos[p], nstack[p], pending[p],
+                direction[p], damage[p], cycles[p], util[p], fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
 
 
 @njit(cache=True, error_model="numpy")
 def _feed_serial(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
                  fresh, sigma_W, M, R_m, k, N_D, haigh, miner):
-    """All planes over a small chunk in this thread (a parallel region costs more than it saves)."""
+    """All planes over a small chunk from pos in this thread (a parallel region costs more than
+    it saves), with one reversal buffer."""
     floor = lowest_endurance_amplitude(sigma_W, M, haigh)
+    n = sigma.shape[0]
+    buf = np.empty(_BLOCK)
     for p in range(a.shape[0]):
-        _feed_plane(p, sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
-                    fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+        if pos[p] < n:
+            pos[p], nstack[p], pending[p], direction[p], damage[p], cycles[p], util[p] = _feed_plane(
+                sigma, tau, a[p], b[p], stacks[p], ranges[p], buf, pos[p], nstack[p], pending[p], direction[p],
+                damage[p], cycles[p], util[p], fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
 
 
 @njit(cache=True, error_model="numpy")
@@ -201,6 +191,18 @@ def _series(values, what: str) -> np.ndarray:
         i = int(np.flatnonzero(~np.isfinite(a))[0])
         raise UserError(f"{what} has a non-finite value ({a[i]}) at sample {i}")
     return np.ascontiguousarray(a)
+
+
+def check_times(t_s: np.ndarray, t_last_s: float | None) -> None:
+    """UserError unless the chunk's times t_s (n >= 1, float s) increase strictly and start after
+    t_last_s, the last sample fed before (None: nothing was)."""
+    if t_s.shape[0] > 1:
+        bad = t_s[1:] <= t_s[:-1]
+        if bad.any():
+            i = int(np.argmax(bad)) + 1
+            raise UserError(f"time is not increasing at sample {i} (t = {t_s[i]!r} after {t_s[i - 1]!r})")
+    if t_last_s is not None and not t_s[0] > t_last_s:
+        raise UserError(f"chunk starts at t = {t_s[0]!r}, not after the previous sample t = {t_last_s!r}")
 
 
 def _hex(a) -> list[str]:
@@ -258,13 +260,7 @@ class DamageAccumulator:
         n = t.shape[0]
         if n == 0:
             return
-        if n > 1:
-            bad = np.flatnonzero(np.diff(t) <= 0.0)
-            if bad.size:
-                i = int(bad[0]) + 1
-                raise UserError(f"time is not increasing at sample {i} (t = {t[i]!r} after {t[i - 1]!r})")
-        if self.t_last_s is not None and not t[0] > self.t_last_s:
-            raise UserError(f"chunk starts at t = {t[0]!r}, not after the previous sample t = {self.t_last_s!r}")
+        check_times(t, self.t_last_s)
         pos = np.zeros(self._a.shape[0], dtype=np.int64)
         fresh = self.n_samples == 0
         kernel = _feed_parallel if n * self._a.shape[0] >= _PARALLEL_MIN else _feed_serial

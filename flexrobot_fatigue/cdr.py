@@ -4,13 +4,16 @@ byte for byte with what a raw DDS subscription receives from a typed rclpy publi
 
 The batched ``trajectory_msgs/JointTrajectory`` (topics.py) is encoded and decoded with numpy in
 O(1) Python steps per message: every point of a flexrobot batch has the same field lengths, so
-point layouts repeat with period 1 or 2 (the 8-byte alignment of the doubles alternates).
+point layouts repeat with period 1 or 2 (the 8-byte alignment of the doubles alternates), and
+the channel names and point layout of a stream repeat from message to message, so the decoder
+recognises recently seen ones by their bytes instead of parsing them again.
 Alignment is relative to the first byte after the 4-byte encapsulation header; padding is zero
 and the message is padded to a multiple of 4 bytes, as FastDDS sends it to another process (and
 as a raw subscription there receives it; rclpy.serialization.serialize_message instead leaves
 garbage in the padding and may append 4 more bytes, which strict readers such as rosbags reject).
 """
 
+import contextlib
 import functools
 import struct
 from dataclasses import dataclass
@@ -184,8 +187,10 @@ def _point_layout(start_mod8: int, counts) -> tuple[int, list[int], list[int], i
 
 class _Plan:
     """Byte layout of the points of a uniform JointTrajectory (every point has the same field
-    lengths), cached per (first point offset, n, counts): gather/scatter indices of the data,
-    the durations and the sequence counts, and the count bytes every such message carries."""
+    lengths), cached per (first point offset, n, counts): gather/scatter indices of the data
+    (in doubles), the durations and the sequence counts (in 4-byte words) from the alignment
+    origin, and the counts every such message carries. Every double is 8-aligned and every
+    count and duration 4-aligned from the origin, so typed views index them directly."""
 
     def __init__(self, first: int, n: int, counts: tuple[int, ...]):
         # A point's layout depends only on its start (mod 8): 0 or 4. From the second point on
@@ -199,31 +204,62 @@ class _Plan:
         sel = (par == 4).astype(np.intp)
         size = np.array([lay[0][0], lay[4][0]], dtype=np.int64)[sel]
         starts = first + np.concatenate(([0], np.cumsum(size[:-1])))
-        self.end = int(starts[-1] + size[-1])
+        self.end = int(starts[-1] + size[-1])                         # bytes after the origin
 
         def absolute(pick):
             return starts + np.array([pick(lay[0]), pick(lay[4])], dtype=np.int64)[sel]
 
-        self.data_idx = [absolute(lambda L, k=k: L[2][k])[:, None] + np.arange(8 * c)
-                         for k, c in enumerate(counts)]
-        self.dur_idx = absolute(lambda L: L[3])[:, None] + np.arange(8)
-        count_idx = [absolute(lambda L, k=k: L[1][k])[:, None] + np.arange(4) for k in range(len(counts))]
-        self.count_idx = np.concatenate(count_idx, axis=1)            # (n, 16)
-        self.count_bytes = np.concatenate(
-            [np.full((n, 1), c, dtype="<u4").view(np.uint8) for c in counts], axis=1)
+        self.data_idx = [absolute(lambda L, k=k: L[2][k])[:, None] // 8 + np.arange(c)
+                         for k, c in enumerate(counts)]               # (n, c) doubles
+        dur = absolute(lambda L: L[3]) // 4
+        self.sec_idx, self.nsec_idx = dur, dur + 1                    # (n,) words
+        self.count_idx = np.stack([absolute(lambda L, k=k: L[1][k]) // 4 for k in range(len(counts))], axis=1)
+        self.count_words = np.broadcast_to(np.array(counts, dtype="<u4"), self.count_idx.shape)
+        # what encode_trajectory starts from: zeros and the counts, the body at byte 8 (8-aligned)
+        self.blank = np.zeros(8 + self.end, dtype=np.uint8)
+        self.blank[8:].view("<u4")[self.count_idx] = self.count_words
 
 
 @functools.lru_cache(maxsize=256)
-def _names_block(names: tuple[str, ...]) -> bytes:
-    """The CDR of a string sequence (count, then each string), starting 4-aligned."""
+def _head_block(frame_id: str, names: tuple[str, ...]) -> bytes:
+    """The CDR of header.frame_id and joint_names, from byte 8 (after the stamp) to the 4-aligned
+    point count; position independent from any 8-aligned start."""
     w = CdrWriter()
+    w.time(0)
+    w.string(frame_id)
     w.strings(list(names))
-    return bytes(w.buf[4:])
+    w.align(4)
+    return bytes(w.buf[12:])
 
 
 @functools.lru_cache(maxsize=256)
 def _plan(first: int, n: int, counts: tuple[int, ...]) -> _Plan:
     return _Plan(first, n, counts)
+
+
+@functools.lru_cache(maxsize=256)
+def _point_sizes(counts: tuple[int, ...]) -> tuple[int, int]:
+    """Bytes of a point starting at 0 and at 4 (mod 8)."""
+    return _point_layout(0, counts)[0], _point_layout(4, counts)[0]
+
+
+def _checked_plan(first: int, n: int, counts: tuple[int, ...], words: np.ndarray, n_bytes: int) -> _Plan:
+    """The plan of n points with these field lengths; ValueError unless the n_bytes after the
+    origin (words: them as 4-byte words) are exactly such points."""
+    size = _point_sizes(counts)
+    p0 = first % 8                     # the start parities of _Plan: p0, then q1 (odd), q2 (even)
+    q1 = (p0 + size[p0 // 4]) % 8
+    q2 = (q1 + size[q1 // 4]) % 8
+    end = first + size[p0 // 4] + n // 2 * size[q1 // 4] + (n - 1) // 2 * size[q2 // 4]
+    if n_bytes != end:                 # (before the plan: a corrupt n would make it huge)
+        raise ValueError(f"points have irregular lengths ({n_bytes} bytes, {end} expected for "
+                         f"{n} points of {list(counts)} values)")
+    plan = _plan(first, n, counts)
+    bad = words.take(plan.count_idx) != plan.count_words     # (take: several times faster than [])
+    if bad.any():
+        raise ValueError(f"point {int(np.flatnonzero(bad.any(axis=1))[0])} has other field lengths than "
+                         f"point 0 ({list(counts)})")
+    return plan
 
 
 def encode_trajectory(stamp_ns: int, joint_names, offsets_ns, *, positions=None, velocities=None,
@@ -238,44 +274,56 @@ def encode_trajectory(stamp_ns: int, joint_names, offsets_ns, *, positions=None,
         fields.append(a if a is not None and a.shape[1] else None)
     counts = tuple(0 if a is None else a.shape[1] for a in fields)
 
-    w = CdrWriter()
-    w.header(stamp_ns, frame_id)
-    w.align(4)
-    w.buf += _names_block(tuple(joint_names))      # 4-aligned strings: position independent
-    w.u32(n)
+    head = b"".join((ENCAPSULATION, struct.pack("<iI", *split_ns(stamp_ns)),
+                     _head_block(frame_id, tuple(joint_names)), struct.pack("<I", n)))
     if n == 0:
-        return w.bytes()
-    first = w.pos
+        return head
+    first = len(head) - 4
     plan = _plan(first, n, counts)
-    buf = np.zeros(4 + plan.end, dtype=np.uint8)
-    buf[:4 + first] = np.frombuffer(w.bytes(), dtype=np.uint8)
-    body = buf[4:]
-    body[plan.count_idx] = plan.count_bytes
+    raw = plan.blank.copy()
+    raw[4:4 + len(head)] = np.frombuffer(head, dtype=np.uint8)
+    words = raw[8:].view("<u4")
+    doubles = raw[8:8 + plan.end // 8 * 8].view("<f8")
     for k, a in enumerate(fields):
         if a is not None:
-            body[plan.data_idx[k]] = a.view(np.uint8).reshape(n, -1)
+            doubles[plan.data_idx[k]] = a
     sec, nsec = np.divmod(offsets_ns, _NS)
-    dur = np.empty((n, 2), dtype="<u4")
-    dur[:, 0] = sec.astype("<i4").view("<u4")
-    dur[:, 1] = nsec
-    body[plan.dur_idx] = dur.view(np.uint8).reshape(n, 8)
-    return buf.tobytes()
+    words[plan.sec_idx] = sec.astype("<i4").view("<u4")
+    words[plan.nsec_idx] = nsec
+    return raw[4:8 + plan.end].tobytes()
 
 
-def decode_trajectory(data) -> Trajectory:
-    """Inverse of encode_trajectory for any JointTrajectory whose points all have the same
-    field lengths. ValueError (naming the problem) on truncated or irregular data."""
-    r = CdrReader(data)
-    stamp_ns = r.time()
-    frame_id = r.string()
+# Names blocks of the trajectories decoded lately, newest first: a stream repeats its channel
+# names in every message, so matching the bytes replaces parsing the strings.
+_NAMES_SEEN = 16
+_names_seen: list[tuple[bytes, tuple[str, ...]]] = []
+
+
+def _joint_names(r: CdrReader, raw: bytes) -> list[str]:
+    """r.strings() of the names block at the reader's position. A block seen before parses to the
+    same names wherever it starts 4-aligned (the parse reads exactly its bytes), so matching its
+    bytes there gives the parse's result and position."""
+    r.align(4)
+    start = 4 + r.pos
+    for block, names in _names_seen:
+        if raw.startswith(block, start):
+            r.pos += len(block)
+            return list(names)
     names = r.strings()
-    n = r.u32()
-    first = r.pos
-    empty = np.empty((n, 0))
-    if n == 0:
-        return Trajectory(stamp_ns, frame_id, names, np.empty(0, np.int64), empty, empty, empty, empty)
+    _names_seen.insert(0, (bytes(raw[start:4 + r.pos]), tuple(names)))
+    del _names_seen[_NAMES_SEEN:]
+    return names
+
+
+# The counts of point 0 per (first point offset, n) seen lately: a message whose length and
+# count words all match them needs no parse of point 0 (which would read those same counts).
+_counts_seen: dict[tuple[int, int], tuple[int, ...]] = {}
+
+
+def _point0_counts(r: CdrReader) -> tuple[int, ...]:
+    """The field lengths of the first point, parsed (ValueError on truncated data)."""
     counts = []
-    for _ in TRAJECTORY_FIELDS:                    # the first point fixes the layout
+    for _ in TRAJECTORY_FIELDS:
         c = r.u32()
         if c > r.remaining // 8:
             raise ValueError(f"point 0 claims {c} values, more than the message holds")
@@ -283,18 +331,38 @@ def decode_trajectory(data) -> Trajectory:
         if c:
             r.align(8)
             r._take(8 * c)
-    plan = _plan(first, n, tuple(counts))
-    body = np.frombuffer(data, dtype=np.uint8)[4:]
-    if body.size != plan.end:
-        raise ValueError(f"points have irregular lengths ({body.size} bytes, {plan.end} expected for "
-                         f"{n} points of {counts} values)")
-    bad = np.any(body[plan.count_idx] != plan.count_bytes, axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"point {i} has other field lengths than point 0 ({counts})")
-    out = [body[plan.data_idx[k]].view("<f8").reshape(n, c) if c else empty for k, c in enumerate(counts)]
-    dur = body[plan.dur_idx].view("<u4").reshape(n, 2)
-    offsets = dur[:, 0].view("<i4").astype(np.int64) * _NS + dur[:, 1].astype(np.int64)
+    return tuple(counts)
+
+
+def decode_trajectory(data) -> Trajectory:
+    """Inverse of encode_trajectory for any JointTrajectory whose points all have the same
+    field lengths. ValueError (naming the problem) on truncated or irregular data."""
+    raw = data if isinstance(data, (bytes, bytearray)) else bytes(data)
+    r = CdrReader(raw)
+    stamp_ns = r.time()
+    frame_id = r.string()
+    names = _joint_names(r, raw)
+    n = r.u32()
+    first = r.pos
+    empty = np.empty((n, 0))
+    if n == 0:
+        return Trajectory(stamp_ns, frame_id, names, np.empty(0, np.int64), empty, empty, empty, empty)
+    n_bytes = len(raw) - 4
+    words = np.frombuffer(raw, dtype="<u4", offset=4, count=n_bytes // 4)
+    plan = None
+    counts = _counts_seen.get((first, n))
+    if counts is not None:
+        with contextlib.suppress(ValueError):
+            plan = _checked_plan(first, n, counts, words, n_bytes)
+    if plan is None:
+        counts = _point0_counts(r)
+        plan = _checked_plan(first, n, counts, words, n_bytes)
+        if len(_counts_seen) >= 256:
+            _counts_seen.clear()
+        _counts_seen[(first, n)] = counts
+    doubles = np.frombuffer(raw, dtype="<f8", offset=4, count=n_bytes // 8)
+    out = [doubles.take(plan.data_idx[k]) if c else empty for k, c in enumerate(counts)]
+    offsets = words.take(plan.sec_idx).view("<i4").astype(np.int64) * _NS + words.take(plan.nsec_idx)
     return Trajectory(stamp_ns, frame_id, names, offsets, *out)
 
 

@@ -124,3 +124,64 @@ def test_encoders_equal_wire_bytes_of_typed_publisher(ros_env, tmp_path):
     for case, mine in zip(cases, expected, strict=True):
         wire = next(seen[case["kind"]])
         assert wire == mine, (case, wire.hex(), mine.hex())
+
+
+def _decoded(data, *, cold: bool = False):
+    """decode_trajectory's outcome as comparable values (or the error's type and text); cold:
+    with the caches of recently seen names blocks and point layouts emptied first."""
+    if cold:
+        cdr._names_seen.clear()
+        cdr._counts_seen.clear()
+    try:
+        tr = cdr.decode_trajectory(data)
+    except ValueError as exc:
+        return type(exc).__name__, str(exc)
+    arrays = [getattr(tr, f) for f in ("offsets_ns", *cdr.TRAJECTORY_FIELDS)]
+    return tr.stamp_ns, tr.frame_id, tr.joint_names, [(a.dtype.str, a.shape, a.tobytes()) for a in arrays]
+
+
+def test_decode_inverts_encode():
+    cases, expected = make_cases()
+    for case, data in zip(cases, expected, strict=True):
+        if case["kind"] != "JointTrajectory":
+            continue
+        tr = cdr.decode_trajectory(data)
+        n = len(case["offsets"])
+        assert (tr.stamp_ns, tr.frame_id, tr.joint_names) == (case["stamp"], case["frame"], case["names"])
+        np.testing.assert_array_equal(tr.offsets_ns, case["offsets"])
+        for f in cdr.TRAJECTORY_FIELDS:
+            want = np.array(case["fields"].get(f, np.empty((n, 0))), dtype=float).reshape(n, -1)
+            np.testing.assert_array_equal(getattr(tr, f), want)
+
+
+def test_decode_with_repeated_names_equals_a_fresh_parse(monkeypatch):
+    """The caches of recent names blocks and point layouts change nothing: messages whose names
+    change, share a prefix with the cached ones, are a prefix of them, or sit at another offset
+    (frame_id), and truncated or corrupted copies decode (or fail) exactly as with empty caches."""
+    rng = np.random.default_rng(11)
+    name_sets = [["p.sigma", "p.tau"], ["p.sigma", "q.tau"], ["p.sigma"], ["p.sigma", "p.tau", "p.x"],
+                 ["p.sigm", "p.tau"], ["p.sigma", "p.ta", "u"], [], ["\u00e9.sigma", "p.tau"]]
+    messages = []
+    for names in name_sets:
+        for frame in ("", "abcd"):
+            for n in (1, 3):
+                values = rng.standard_normal((n, max(len(names), 1)))
+                messages.append(cdr.encode_trajectory(5 * 10**9 + 7, names, np.arange(n) * 10**6,
+                                                      positions=values, frame_id=frame))
+    base, three = messages[0], messages[1]                       # 1 and 3 points
+    variants = messages + [base[:k] for k in range(len(base) + 1)] + [bytearray(base), memoryview(base)]
+    for data in (base, three):
+        for i in range(4, len(data)):                            # names, counts, lengths, values, ...
+            broken = bytearray(data)
+            broken[i] ^= 0x81
+            variants.append(bytes(broken))
+    for data in variants:
+        expected = _decoded(data, cold=True)
+        for other in (base, messages[5], messages[-1]):
+            cdr.decode_trajectory(other)                  # the caches hold other blocks
+            assert _decoded(data) == expected
+        assert _decoded(data) == expected                 # and this one's, if it had one
+    assert len(cdr._names_seen) <= cdr._NAMES_SEEN
+    cdr.decode_trajectory(base)
+    monkeypatch.setattr(cdr.CdrReader, "strings", None)         # a seen block needs no parse
+    assert cdr.decode_trajectory(base).joint_names == ["p.sigma", "p.tau"]

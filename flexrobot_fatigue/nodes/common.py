@@ -292,6 +292,23 @@ def analysis_params(node) -> dict:
     return dict(material=material, angles_deg=angles, haigh=haigh, miner=miner, materials_path=materials_path or None)
 
 
+def checked_analysis(material: str, angles_deg, haigh: str, miner: str, materials_path):
+    """The analysis settings of analysis_params, checked before any data arrive (UserError naming
+    a bad one): (cutting angles in degrees or None for the default set, the materials table)."""
+    from flexrobot_fatigue.cutting_plane import as_angles_deg
+    from flexrobot_fatigue.haigh import haigh_code
+    from flexrobot_fatigue.material import load_materials
+    from flexrobot_fatigue.woehler import miner_code
+
+    haigh_code(haigh)
+    miner_code(miner)
+    angles = None if angles_deg is None or len(angles_deg) == 0 else as_angles_deg(angles_deg)
+    materials = load_materials(materials_path)
+    if material and material not in materials:
+        raise UserError(f"unknown material {material!r} (known: {', '.join(sorted(materials))})")
+    return angles, materials
+
+
 def param(node, name: str, default, description: str = ""):
     """Declare a parameter with a default and a description, return its value."""
     from rcl_interfaces.msg import ParameterDescriptor
@@ -361,46 +378,70 @@ class StressBatch:
         return self.t_ns / 1e9
 
 
-class StressChecker:
-    """Validates STRESS messages (topics.py layout) before they may touch any damage state.
+def decode_stress(data) -> cdr.Trajectory:
+    """A raw STRESS message, decoded; ValueError('undecodable stress message: ...') if it is not."""
+    try:
+        return cdr.decode_trajectory(data)
+    except ValueError as exc:                      # (UnicodeDecodeError included)
+        raise ValueError(f"undecodable stress message: {exc}") from None
 
-    Rejects, with a reason: undecodable CDR, channel names that are not <point>.sigma/<point>.tau
-    pairs, points other than the known ones, a value count per sample other than the channel
-    count, non-finite values, times not increasing. The first accepted message (or set_points)
-    fixes the point list; later messages may order the channels differently.
+
+class StressChecker:
+    """Validates decoded STRESS messages (topics.py layout, decode_stress) before they may touch
+    any damage state.
+
+    Rejects, with a reason: channel names that are not <point>.sigma/<point>.tau pairs, points
+    other than the known ones, a value count per sample other than the channel count, non-finite
+    values, times not increasing. The first accepted message (or set_points) fixes the point
+    list; later messages may order the channels differently.
     """
 
     def __init__(self, points=None):
         self.points: list[str] | None = list(points) if points else None
+        # names of accepted messages -> their sigma and tau columns in self.points order: a
+        # stream repeats its names, so their checks run once
+        self._columns: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}
 
     def set_points(self, points) -> None:
         self.points = list(points)
+        self._columns.clear()
 
-    def check(self, data, last_t_ns: int | None = None) -> StressBatch:
-        """StressBatch or ValueError naming what is wrong."""
-        try:
-            msg = cdr.decode_trajectory(data)
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise ValueError(f"undecodable stress message: {exc}") from None
+    def check(self, msg: cdr.Trajectory, last_t_ns: int | None = None) -> StressBatch:
+        """StressBatch of a decoded message or ValueError naming what is wrong (in the order
+        the checks are listed above, names first)."""
         names = msg.joint_names
-        points, s_idx, t_idx = topics.split_stress_channels(names)   # ValueError: unknown channel
-        if len(set(names)) != len(names):
-            raise ValueError("stress message repeats a channel name")
+        key = tuple(names)
+        columns = self._columns.get(key)
+        if columns is None:
+            points, s_idx, t_idx = topics.split_stress_channels(names)   # ValueError: unknown channel
+            if len(set(names)) != len(names):
+                raise ValueError("stress message repeats a channel name")
         n = msg.offsets_ns.size
         if n == 0:
             raise ValueError("stress message without samples")
         if msg.positions.shape != (n, len(names)):
             raise ValueError(f"stress samples carry {msg.positions.shape[1]} values for {len(names)} channels")
-        if not np.all(np.isfinite(msg.positions)):
+        if not np.isfinite(msg.positions).all():
             bad = np.argwhere(~np.isfinite(msg.positions))[0]
             raise ValueError(f"non-finite stress {msg.positions[bad[0], bad[1]]} in channel {names[bad[1]]!r} "
                              f"at sample {bad[0]}")
         t_ns = msg.t_ns
-        if n > 1 and np.any(np.diff(t_ns) <= 0):
+        if n > 1 and (t_ns[1:] <= t_ns[:-1]).any():
             raise ValueError("stress sample times are not increasing within the message")
         if last_t_ns is not None and t_ns[0] <= last_t_ns:
             raise ValueError(f"stress message starts at t = {t_ns[0] / 1e9!r} s, not after the last sample "
                              f"(t = {last_t_ns / 1e9!r} s)")
+        if columns is None:
+            columns = self._known_columns(points, s_idx, t_idx)
+            if len(self._columns) >= 64:               # (bounded, whatever the publishers send)
+                self._columns.clear()
+            self._columns[key] = columns
+        s_cols, t_cols = columns
+        return StressBatch(self.points, t_ns, msg.positions.take(s_cols, axis=1), msg.positions.take(t_cols, axis=1))
+
+    def _known_columns(self, points, s_idx, t_idx) -> tuple[list[int], list[int]]:
+        """The sigma and tau columns in self.points order (the first message fixes it);
+        ValueError when the message's points are others."""
         if self.points is None:
             self.points = points
         elif set(points) != set(self.points):
@@ -408,9 +449,7 @@ class StressChecker:
             missing = sorted(set(self.points) - set(points))
             raise ValueError(f"stress channels do not match the known points (unknown: {extra}, missing: {missing})")
         order = [points.index(p) for p in self.points]
-        s_cols = [s_idx[i] for i in order]
-        t_cols = [t_idx[i] for i in order]
-        return StressBatch(self.points, t_ns, msg.positions[:, s_cols], msg.positions[:, t_cols])
+        return [s_idx[i] for i in order], [t_idx[i] for i in order]
 
 
 class StressInput:

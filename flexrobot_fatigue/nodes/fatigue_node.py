@@ -20,8 +20,11 @@ With replay_file set, the stresses come from that MCAP (replay.read_stress_serie
 topic and the same outputs are published (the final result, at publish_rate_hz).
 
 Malformed stress messages (undecodable, unknown channel, wrong value count, NaN or inf, times
-not increasing) are rejected with a warning; the damage state is untouched. A message starting
-at or before the first sample of the run starts a new run (the sim was restarted).
+not increasing) are rejected with a warning on arrival; the damage state is untouched. A message
+starting at or before the first sample of the run starts a new run (the sim was restarted).
+Accepted samples are fed to the accumulators in blocks of feed_block_samples (an accumulator's
+cost per call is mostly fixed) and always before an output is computed; as any split gives the
+same damage bit for bit, the outputs do not depend on it.
 """
 
 import math
@@ -38,23 +41,21 @@ class FatigueAnalysis:
     """The ROS-free core: materials, accumulators, message checks, outputs."""
 
     def __init__(self, *, material: str = "", angles_deg=None, haigh: str = "fkm", miner: str = "original",
-                 materials_path: str | None = None):
-        from flexrobot_fatigue.cutting_plane import as_angles_deg
-        from flexrobot_fatigue.haigh import haigh_code
-        from flexrobot_fatigue.material import load_materials
-        from flexrobot_fatigue.woehler import miner_code
-
-        haigh_code(haigh)
-        miner_code(miner)
-        self.angles_deg = None if angles_deg is None or len(angles_deg) == 0 else as_angles_deg(angles_deg)
+                 materials_path: str | None = None, feed_block_samples: int = 1000):
+        self.angles_deg, self.materials = common.checked_analysis(material, angles_deg, haigh, miner, materials_path)
         self.haigh, self.miner = haigh, miner
-        self.materials = load_materials(materials_path)
-        if material and material not in self.materials:
-            raise UserError(f"unknown material {material!r} (known: {', '.join(sorted(self.materials))})")
         self.material = material
+        if int(feed_block_samples) < 1:
+            raise UserError(f"feed_block_samples must be >= 1, got {feed_block_samples}")
+        self.feed_block_samples = int(feed_block_samples)
         self.point_materials: dict[str, str] | None = None
         self.checker = common.StressChecker()
         self.accs: dict = {}
+        # accepted samples not yet fed: (t_s, sigma, tau) chunks, columns in _pending_points order
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._pending_points: list[str] = []
+        self._pending_samples = 0
+        self._last_t_s: float | None = None           # the float time the accumulators last got
         self.run_start_ns: int | None = None
         self.last_t_ns: int | None = None
         self.dt_ns = 0
@@ -80,31 +81,40 @@ class FatigueAnalysis:
     def _new_run(self, points) -> None:
         from flexrobot_fatigue.accumulator import DamageAccumulator
 
-        self.accs = {p: DamageAccumulator(self.material_for(p), angles_deg=self.angles_deg, haigh=self.haigh,
-                                          miner=self.miner, name=p) for p in points}
+        accs = {p: DamageAccumulator(self.material_for(p), angles_deg=self.angles_deg, haigh=self.haigh,
+                                     miner=self.miner, name=p) for p in points}
+        self.flush()
+        self.accs = accs
         self.run_start_ns = None
         self.last_t_ns = None
+        self._last_t_s = None
         self.runs += 1
 
     def feed_message(self, data) -> int:
         """Check and feed one raw STRESS message; returns samples fed, ValueError if rejected."""
-        try:
-            probe = cdr.decode_trajectory(data)
-        except ValueError as exc:
-            raise ValueError(f"undecodable stress message: {exc}") from None
-        new_run = (self.run_start_ns is not None and probe.offsets_ns.size
-                   and probe.t_ns[0] <= self.run_start_ns)
-        batch = self.checker.check(data, None if new_run else self.last_t_ns)
+        msg = common.decode_stress(data)
+        new_run = self.run_start_ns is not None and msg.offsets_ns.size and msg.t_ns[0] <= self.run_start_ns
+        batch = self.checker.check(msg, None if new_run else self.last_t_ns)
         if not self.accs or new_run:
             self._new_run(batch.points)
         self.feed(batch.points, batch.t_ns, batch.sigma_pa, batch.tau_pa)
         return batch.t_ns.size
 
     def feed(self, points, t_ns, sigma_pa, tau_pa) -> None:
-        """Feed checked samples: t_ns (n,) increasing ints, sigma/tau (n, p) in points order."""
+        """Feed checked samples: t_ns (n,) increasing ints, sigma/tau (n, p) in points order.
+        They wait until feed_block_samples are pending (an accumulator's cost per call is mostly
+        fixed; any split gives the same result bit for bit) or a result is read; samples,
+        messages and last_t_ns count them at once."""
+        from flexrobot_fatigue.accumulator import check_times
+
         t_s = np.asarray(t_ns, dtype=np.int64) * 1e-9       # as replay.read_stress_series computes it
-        for j, p in enumerate(points):
-            self.accs[p].feed(t_s, sigma_pa[:, j], tau_pa[:, j])
+        check_times(t_s, self._last_t_s)                     # what the accumulators would reject, now
+        if points != self._pending_points:
+            self.flush()
+            self._pending_points = list(points)
+        self._pending.append((t_s, sigma_pa, tau_pa))
+        self._pending_samples += t_s.size
+        self._last_t_s = float(t_s[-1])
         if self.run_start_ns is None:
             self.run_start_ns = int(t_ns[0])
         if len(t_ns) > 1:
@@ -112,8 +122,23 @@ class FatigueAnalysis:
         self.last_t_ns = int(t_ns[-1])
         self.samples += len(t_ns)
         self.messages += 1
+        if self._pending_samples >= self.feed_block_samples:
+            self.flush()
+
+    def flush(self) -> None:
+        """Feed the buffered samples to the accumulators."""
+        if not self._pending:
+            return
+        pending, self._pending, self._pending_samples = self._pending, [], 0
+        t_s = np.concatenate([c[0] for c in pending])
+        sigma = np.concatenate([c[1] for c in pending]).T
+        tau = np.concatenate([c[2] for c in pending]).T
+        for j, p in enumerate(self._pending_points):
+            self.accs[p].feed(t_s, sigma[j], tau[j])
 
     def results(self) -> dict:
+        """Every point's result over all samples accepted so far."""
+        self.flush()
         return {p: acc.result() for p, acc in self.accs.items()}
 
     @staticmethod
@@ -146,7 +171,10 @@ class FatigueNode:
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
         self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
-        self.core = FatigueAnalysis(**analysis)
+        block = int(p(node, "feed_block_samples", 1000,
+                      "feed the accumulators in blocks of at least this many samples (1 = every message): "
+                      "less overhead per sample, the same results (fed before every output)"))
+        self.core = FatigueAnalysis(**analysis, feed_block_samples=block)
         self.work = common.WorkCounter()
         self.input = common.StressInput(self.core, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.cycle_ends: list[tuple[int, str]] = []

@@ -40,14 +40,9 @@ class ServiceLife:
 
     def __init__(self, *, material: str = "", angles_deg=None, haigh="fkm", miner="original",
                  materials_path: str | None = None, design_life_s: float = 0.0):
-        from flexrobot_fatigue.material import load_materials
-
         self.material = material
-        self.angles_deg = None if angles_deg is None or len(angles_deg) == 0 else np.asarray(angles_deg, float)
+        self.angles_deg, self.materials = common.checked_analysis(material, angles_deg, haigh, miner, materials_path)
         self.haigh, self.miner = haigh, miner
-        self.materials = load_materials(materials_path)
-        if material and material not in self.materials:
-            raise UserError(f"unknown material {material!r} (known: {', '.join(sorted(self.materials))})")
         self.design_life_s = float(design_life_s)
         self.point_materials: dict[str, str] | None = None
         self.checker = common.StressChecker()
@@ -107,12 +102,9 @@ class ServiceLife:
         """Check and feed one raw STRESS message (ValueError when rejected, state untouched)."""
         from flexrobot_fatigue.accumulator import DamageAccumulator
 
-        try:
-            probe = cdr.decode_trajectory(data)
-        except ValueError as exc:
-            raise ValueError(f"undecodable stress message: {exc}") from None
-        new_run = self.run_start_ns is None or (probe.offsets_ns.size > 0 and probe.t_ns[0] <= self.run_start_ns)
-        batch = self.checker.check(data, None if new_run else self.run_last_ns)
+        msg = common.decode_stress(data)
+        new_run = self.run_start_ns is None or (msg.offsets_ns.size > 0 and msg.t_ns[0] <= self.run_start_ns)
+        batch = self.checker.check(msg, None if new_run else self.run_last_ns)
         if not self.accs:
             self.accs = {p: DamageAccumulator(self._material(p), angles_deg=self.angles_deg, haigh=self.haigh,
                                               miner=self.miner, name=p) for p in batch.points}
