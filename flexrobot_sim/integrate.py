@@ -88,9 +88,28 @@ def lu_solve(LU, piv, b):
     return x
 
 
-@njit(cache=True)
-def control_torque(q, v, qd, dqd, ff, kp, kd, tau_max, nj):
-    return pd_torque(q[:nj], v[:nj], qd, dqd, ff, kp, kd, tau_max)
+@njit(cache=True, inline="always")
+def _control_torque_into(q, v, qd, dqd, ff, kp, kd, tau_max, tau):
+    """control.pd_torque of the motor coordinates q[:nj], v[:nj] written into tau (nj,), the
+    same arithmetic without its temporary arrays (a NaN torque stays NaN, like np.maximum)."""
+    for j in range(tau.size):
+        t = kp[j] * (qd[j] - q[j]) + kd[j] * (dqd[j] - v[j]) + ff[j]
+        if t < -tau_max[j]:
+            t = -tau_max[j]
+        if t > tau_max[j]:
+            t = tau_max[j]
+        tau[j] = t
+
+
+@njit(cache=True, inline="always")
+def _stage(qn, vn, an, accn, acc_new, h, am, af, beta, gamma, mask, anew, q, v):
+    """The stage of the module doc from the acceleration iterate acc_new: the pseudo-acceleration
+    anew (every entry) and q, v at t_{n+1} (entries where mask is True), in place."""
+    for i in range(qn.size):
+        anew[i] = (af * accn[i] - am * an[i] + (1.0 - af) * acc_new[i]) / (1.0 - am)
+        if mask[i]:
+            q[i] = qn[i] + h * vn[i] + h * h * (0.5 - beta) * an[i] + h * h * beta * anew[i]
+            v[i] = vn[i] + h * (1.0 - gamma) * an[i] + h * gamma * anew[i]
 
 
 @njit(cache=True)
@@ -122,10 +141,12 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
     V = np.zeros((nout, n))
     ACC = np.zeros((nout, n))
     TAU = np.zeros((nout, nj))
+    # the carried state (q, v, a, acc) and the step's buffers, all updated in place
     q = q0.copy()
     v = v0.copy()
     a = a0.copy()
     acc = acc0.copy()
+    every = np.ones(n, np.bool_)
     free = np.ones(n, np.bool_)
     for j in range(nj):
         if presc[j]:
@@ -133,23 +154,19 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
             free[nj + j] = False
     qn = q.copy()
     vn = v.copy()
+    acc_new = np.empty(n)
+    anew = np.empty(n)
     tau = np.zeros(nj)
     for k in range(nsteps):
         qn[:] = q
         vn[:] = v
-        an = a.copy()
-        accn = acc.copy()
         # predictor from the carried state only (chunked runs stay identical): the pseudo-
         # acceleration lags, a_n = ddq(t_n + (alpha_m - alpha_f) h) + O(h^2), which gives the slope
-        if af > am:
-            acc_new = accn + (accn - an) / (af - am)
-        else:
-            acc_new = accn.copy()
+        for i in range(n):
+            acc_new[i] = acc[i] + (acc[i] - a[i]) / (af - am) if af > am else acc[i]
         converged = False
         for it in range(maxit):
-            anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
-            q = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
-            v = vn + h * (1.0 - gamma) * an + h * gamma * anew
+            _stage(qn, vn, a, acc, acc_new, h, am, af, beta, gamma, every, anew, q, v)
             for j in range(nj):
                 if presc[j]:
                     q[j] = QD[k, j]
@@ -158,7 +175,7 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
                     v[nj + j] = DQD[k, j]
                     acc_new[j] = DDQD[k, j]
                     acc_new[nj + j] = DDQD[k, j]
-            tau = control_torque(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, nj)
+            _control_torque_into(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, tau)
             big = newton(it, q, v, tau, acc_new, D, W)
             if big < 0.0:                                    # singular iteration matrix
                 return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, 0
@@ -169,15 +186,10 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
                 break
         if not converged:
             return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, _worst(q)
-        anew = (af * accn - am * an + (1.0 - af) * acc_new) / (1.0 - am)
-        qf = qn + h * vn + h * h * (0.5 - beta) * an + h * h * beta * anew
-        vf = vn + h * (1.0 - gamma) * an + h * gamma * anew
-        for i in range(n):
-            if free[i]:
-                q[i] = qf[i]
-                v[i] = vf[i]
-        a = anew
-        acc = acc_new
+        # accept: the stage of the converged acc_new (prescribed entries keep q_d, dq_d)
+        _stage(qn, vn, a, acc, acc_new, h, am, af, beta, gamma, free, anew, q, v)
+        a[:] = anew
+        acc[:] = acc_new
         if (k + 1) % out_every == 0:
             o = (k + 1) // out_every - 1
             Q[o] = q
@@ -214,7 +226,7 @@ def _direct_newton(it, q, v, tau, acc, D, W):
     return big
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)     # sim_node simulates in a thread (prefetch.py)
 def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
                  presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
     """Integrate nsteps steps of size h from state (q0, v0, a0 pseudo-acc, acc0 = ddq).

@@ -40,7 +40,7 @@ def _rot_axis(axis, angle):
     return R
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rot_axis_into(axis, angle, R):
     """_rot_axis written into R (no allocation)."""
     c, s = np.cos(angle), np.sin(angle)
@@ -57,7 +57,7 @@ def _rot_axis_into(axis, angle, R):
     R[2, 2] = c + z * z * C
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cardan_xyz(phi0, phi1, phi2, R, T):
     """R = Rx(phi0) Ry(phi1) Rz(phi2); T = [u1 u2 u3] with omega_rel = T dphi (root-frame components)."""
     ca, sa = np.cos(phi0), np.sin(phi0)
@@ -83,20 +83,20 @@ def _cardan_xyz(phi0, phi1, phi2, R, T):
     T[2, 2] = ca * cb
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _matvec(A, x, out):
     for i in range(3):
         out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _matmul3(A, B, out):
     for i in range(3):
         for j in range(3):
             out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _offset(r, A, w, JT, JR, aT, aR, p, ncol, o_r, o_JT, o_aT):
     """Point at offset p (frame coordinates) of a rigid frame: position, J_T and bias a_T (may alias)."""
     d0 = A[0, 0] * p[0] + A[0, 1] * p[1] + A[0, 2] * p[2]
@@ -119,7 +119,7 @@ def _offset(r, A, w, JT, JR, aT, aR, p, ncol, o_r, o_JT, o_aT):
     o_r[2] = r[2] + d2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ritz_sums(qe, dqe, G, Phi, H, Hq):
     """The Ritz sums of a link station: Hq = H qe (written into Hq) and
     (q^T H q, dq^T H dq, rho_1, rho_2, drho_0, drho_1, drho_2, phi_0..2, dphi_0..2) with
@@ -159,7 +159,7 @@ def _ritz_sums(qe, dqe, G, Phi, H, Hq):
     return qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A, o_w, o_al):
     """The rotation part of a link station: slice rotation (theta, -w', v') as Cardan x-y-z angles
     phi relative to the root frame (Rrel, T into S[1:4], S[4:7]), o_A = A0 Rrel, angular velocity
@@ -196,7 +196,7 @@ def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A
     _matmul3(A0, Rrel, o_A)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
                 o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
     """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
@@ -438,67 +438,73 @@ def centre_line(q, D) -> CentreLine:
     return CentreLine(links, br[hidx], ee_r, np.array(segs))
 
 
-@njit(cache=True)
-def _tip_frame(q, D, r, A, upto):
-    """Position r and orientation A (in place) of the frame before joint `upto` (upto = nj: the
-    last tip frame), positions only."""
+@njit(cache=True, inline="always")
+def _end_effector_into(q, D, S, out):
+    """End-effector position (world) at q (positions only) into out; S: (4, 3, 3) scratch.
+    Walks the chain to the last tip frame (r, A) and adds the end-effector offset."""
     nj = D.nj
-    R = np.zeros((3, 3))
-    T = np.zeros((3, 3))
-    tmp = np.zeros((3, 3))
-    d = np.zeros(3)
-    for j in range(upto):
-        _matvec(A, D.j_off[j], d)
-        r += d
+    A, R, T, tmp = S[0], S[1], S[2], S[3]
+    A[:, :] = 0.0
+    r0 = r1 = r2 = 0.0
+    for k in range(3):
+        A[k, k] = 1.0
+    for j in range(nj):
+        off = D.j_off[j]
+        r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
+        r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
+        r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
         _matmul3(A, D.j_R[j], tmp)
-        _matmul3(tmp, _rot_axis(D.j_axis[j], q[nj + j]), A)
+        _rot_axis_into(D.j_axis[j], q[nj + j], R)
+        _matmul3(tmp, R, A)
         lk = D.j_link[j]
         if lk >= 0:
-            _matvec(A, D.l_off[lk], d)
-            r += d
+            off = D.l_off[lk]
+            r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
+            r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
+            r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
             e0 = 2 * nj + D.l_e0[lk]
             ne = D.l_ne[lk]
-            G = D.t_G[lk]
-            Hm = D.t_H[lk]
-            Ph = D.t_Phi[lk]
             qHq = 0.0
             rho1 = rho2 = p0 = p1 = p2 = 0.0
             for i in range(ne):
                 qi = q[e0 + i]
                 acc = 0.0
                 for k in range(ne):
-                    acc += Hm[i, k] * q[e0 + k]
+                    acc += D.t_H[lk, i, k] * q[e0 + k]
                 qHq += qi * acc
-                rho1 += G[0, i] * qi
-                rho2 += G[1, i] * qi
-                p0 += Ph[0, i] * qi
-                p1 += Ph[1, i] * qi
-                p2 += Ph[2, i] * qi
+                rho1 += D.t_G[lk, 0, i] * qi
+                rho2 += D.t_G[lk, 1, i] * qi
+                p0 += D.t_Phi[lk, 0, i] * qi
+                p1 += D.t_Phi[lk, 1, i] * qi
+                p2 += D.t_Phi[lk, 2, i] * qi
             rho0 = D.l_L[lk] - 0.5 * qHq
-            for k in range(3):
-                r[k] += A[k, 0] * rho0 + A[k, 1] * rho1 + A[k, 2] * rho2
+            r0 += A[0, 0] * rho0 + A[0, 1] * rho1 + A[0, 2] * rho2
+            r1 += A[1, 0] * rho0 + A[1, 1] * rho1 + A[1, 2] * rho2
+            r2 += A[2, 0] * rho0 + A[2, 1] * rho1 + A[2, 2] * rho2
             _cardan_xyz(p0, p1, p2, R, T)
             _matmul3(A, R, tmp)
             A[:, :] = tmp
+    e = D.ee_off
+    out[0] = r0 + (A[0, 0] * e[0] + A[0, 1] * e[1] + A[0, 2] * e[2])
+    out[1] = r1 + (A[1, 0] * e[0] + A[1, 1] * e[1] + A[1, 2] * e[2])
+    out[2] = r2 + (A[2, 0] * e[0] + A[2, 1] * e[1] + A[2, 2] * e[2])
 
 
 @njit(cache=True)
 def end_effector(q, D):
     """End-effector position (world) at q (positions only)."""
-    r = np.zeros(3)
-    A = np.eye(3)
-    _tip_frame(q, D, r, A, D.nj)
-    d = np.zeros(3)
-    _matvec(A, D.ee_off, d)
-    return r + d
+    out = np.empty(3)
+    _end_effector_into(q, D, np.empty((4, 3, 3)), out)
+    return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)     # called from the sim thread of sim_node (prefetch.py)
 def end_effector_series(Q, D):
     """End-effector positions (n, 3) for the rows of Q (n, n_q)."""
     out = np.empty((Q.shape[0], 3))
+    S = np.empty((4, 3, 3))
     for i in range(Q.shape[0]):
-        out[i] = end_effector(Q[i], D)
+        _end_effector_into(Q[i], D, S, out[i])
     return out
 
 
@@ -506,66 +512,91 @@ def end_effector_series(Q, D):
 def rigid_gravity_torques(q_joint, D):
     """Joint torques (nj,) holding the rigid, undeformed robot at q_joint against gravity:
     tau_j = -u_j . sum_{b outboard of j} (r_b - p_j) x m_b g (straight links: mass at mid-length)."""
+    tau = np.empty(D.nj)
+    _rigid_gravity_torques_into(q_joint, D, rigid_gravity_workspace(D), tau)
+    return tau
+
+
+@njit(cache=True)
+def rigid_gravity_workspace(D):
+    """Scratch of _rigid_gravity_torques_into: joint positions, axes, body moments and masses, frames."""
     nj = D.nj
-    n = D.n
-    q = np.zeros(n)
-    for j in range(nj):
-        q[nj + j] = q_joint[j]
+    return (np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj + 1, 3)), np.zeros(nj + 1), np.zeros((3, 3, 3)))
+
+
+@njit(cache=True, inline="always")
+def _rigid_gravity_torques_into(q_joint, D, W, tau):
+    """rigid_gravity_torques written into tau, with the scratch W of rigid_gravity_workspace."""
+    nj = D.nj
     # joint positions/axes and body COG moments, walking the rigid chain
-    pj = np.zeros((nj, 3))
-    uj = np.zeros((nj, 3))
-    mr = np.zeros((nj + 1, 3))      # sum m r of the bodies of joint j (index nj: payload)
-    mm = np.zeros(nj + 1)
-    r = np.zeros(3)
-    A = np.eye(3)
-    tmp = np.zeros((3, 3))
-    d = np.zeros(3)
+    pj, uj, mr, mm, S = W
+    mr[:, :] = 0.0              # sum m r of the bodies of joint j (index nj: payload)
+    mm[:] = 0.0
+    A, tmp, R = S[0], S[1], S[2]
+    A[:, :] = 0.0
+    for k in range(3):
+        A[k, k] = 1.0
+    r0 = r1 = r2 = 0.0
     for j in range(nj):
-        _matvec(A, D.j_off[j], d)
-        r += d
+        off = D.j_off[j]
+        r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
+        r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
+        r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
         _matmul3(A, D.j_R[j], tmp)
         A[:, :] = tmp
-        _matvec(A, D.j_axis[j], d)
-        uj[j] = d
-        pj[j] = r
-        _matmul3(A, _rot_axis(D.j_axis[j], q_joint[j]), tmp)
+        _matvec(A, D.j_axis[j], uj[j])
+        pj[j, 0], pj[j, 1], pj[j, 2] = r0, r1, r2
+        _rot_axis_into(D.j_axis[j], q_joint[j], R)
+        _matmul3(A, R, tmp)
         A[:, :] = tmp
-        _matvec(A, D.h_c[j], d)
-        mm[j] += D.h_m[j]
-        mr[j] += D.h_m[j] * (r + d)
+        hc = D.h_c[j]
+        hm = D.h_m[j]
+        mm[j] += hm
+        mr[j, 0] += hm * (r0 + (A[0, 0] * hc[0] + A[0, 1] * hc[1] + A[0, 2] * hc[2]))
+        mr[j, 1] += hm * (r1 + (A[1, 0] * hc[0] + A[1, 1] * hc[1] + A[1, 2] * hc[2]))
+        mr[j, 2] += hm * (r2 + (A[2, 0] * hc[0] + A[2, 1] * hc[1] + A[2, 2] * hc[2]))
         lk = D.j_link[j]
         if lk >= 0:
-            _matvec(A, D.l_off[lk], d)
-            r += d
+            off = D.l_off[lk]
+            r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
+            r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
+            r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
             mL = 0.0
             for k in range(D.l_np[lk]):
                 mL += D.l_m[lk, k]
             L = D.l_L[lk]
             mm[j] += mL
-            for k in range(3):
-                mr[j, k] += mL * (r[k] + 0.5 * L * A[k, 0])
-                r[k] += L * A[k, 0]
-    _matvec(A, D.p_c, d)
+            mr[j, 0] += mL * (r0 + 0.5 * L * A[0, 0])
+            mr[j, 1] += mL * (r1 + 0.5 * L * A[1, 0])
+            mr[j, 2] += mL * (r2 + 0.5 * L * A[2, 0])
+            r0 += L * A[0, 0]
+            r1 += L * A[1, 0]
+            r2 += L * A[2, 0]
+    pc = D.p_c
     mm[nj] = D.p_m
-    mr[nj] = D.p_m * (r + d)
-    tau = np.zeros(nj)
+    mr[nj, 0] = D.p_m * (r0 + (A[0, 0] * pc[0] + A[0, 1] * pc[1] + A[0, 2] * pc[2]))
+    mr[nj, 1] = D.p_m * (r1 + (A[1, 0] * pc[0] + A[1, 1] * pc[1] + A[1, 2] * pc[2]))
+    mr[nj, 2] = D.p_m * (r2 + (A[2, 0] * pc[0] + A[2, 1] * pc[1] + A[2, 2] * pc[2]))
     g = D.g
     for j in range(nj):
         M = 0.0
-        s = np.zeros(3)
+        s0 = s1 = s2 = 0.0
         for b in range(j, nj + 1):
             M += mm[b]
-            s += mr[b]
-        c = s - M * pj[j]
+            s0 += mr[b, 0]
+            s1 += mr[b, 1]
+            s2 += mr[b, 2]
+        c0 = s0 - M * pj[j, 0]
+        c1 = s1 - M * pj[j, 1]
+        c2 = s2 - M * pj[j, 2]
         # tau_j = -u . (c x g)
-        cx = c[1] * g[2] - c[2] * g[1]
-        cy = c[2] * g[0] - c[0] * g[2]
-        cz = c[0] * g[1] - c[1] * g[0]
+        cx = c1 * g[2] - c2 * g[1]
+        cy = c2 * g[0] - c0 * g[2]
+        cz = c0 * g[1] - c1 * g[0]
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
-    return tau
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
@@ -604,7 +635,7 @@ def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w,
     _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A, o_w, o_al)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _acc_offset(r, A, w, a, al, p, o_r, o_a):
     d0 = A[0, 0] * p[0] + A[0, 1] * p[1] + A[0, 2] * p[2]
     d1 = A[1, 0] * p[0] + A[1, 1] * p[1] + A[1, 2] * p[2]
@@ -620,40 +651,55 @@ def _acc_offset(r, A, w, a, al, p, o_r, o_a):
     o_r[2] = r[2] + d2
 
 
+class BodyMotion(NamedTuple):
+    """body_accelerations' results and scratch, allocated once by body_motion_workspace(D) and
+    overwritten by every body_motion call (a series of samples reuses one)."""
+
+    m: np.ndarray             # (nb,) body masses
+    I: np.ndarray             # (nb, 3, 3) world inertias about the COGs
+    r: np.ndarray             # (nb, 3) COG positions
+    w: np.ndarray             # (nb, 3) angular velocities
+    a: np.ndarray             # (nb, 3) COG accelerations
+    al: np.ndarray            # (nb, 3) angular accelerations
+    first: np.ndarray         # (nl,) first body of each link
+    root_r: np.ndarray        # (nl, 3) link root positions
+    root_A: np.ndarray        # (nl, 3, 3) link root orientations
+    S: np.ndarray             # scratch of _acc_point
+    qe: np.ndarray            # (E,) one link's q_e, dq_e, ddq_e
+    dqe: np.ndarray
+    ddqe: np.ndarray
+    tmp: np.ndarray           # (3, 3)
+    Rq: np.ndarray            # (3, 3) joint rotation
+    u: np.ndarray             # (3,) joint axis
+    frame: np.ndarray         # (2, 4, 3) current and next frame: r, w, a, alpha
+    frame_A: np.ndarray       # (2, 3, 3) their orientations
+
+
 @njit(cache=True)
-def body_accelerations(q, dq, ddq, D):
-    """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
-    angular velocity, linear and angular acceleration; plus link roots (first body, position,
-    orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R."""
-    nj = D.nj
+def body_motion_workspace(D):
     nb = n_bodies(D)
-    bm = np.zeros(nb)
-    bI = np.zeros((nb, 3, 3))
-    br = np.zeros((nb, 3))
-    bw = np.zeros((nb, 3))
-    ba = np.zeros((nb, 3))
-    bal = np.zeros((nb, 3))
     nl = D.l_L.size
-    first = np.zeros(nl, np.int64)
-    root_r = np.zeros((nl, 3))
-    root_A = np.zeros((nl, 3, 3))
     E = D.l_G.shape[3]
-    S = np.zeros((7, max(E, 3)))
-    qe = np.zeros(E)
-    dqe = np.zeros(E)
-    ddqe = np.zeros(E)
-    tmp = np.zeros((3, 3))
-    r = np.zeros(3)
-    A = np.eye(3)
-    w = np.zeros(3)
-    a = np.zeros(3)
-    al = np.zeros(3)
-    r2 = np.zeros(3)
-    A2 = np.zeros((3, 3))
-    w2 = np.zeros(3)
-    a2 = np.zeros(3)
-    al2 = np.zeros(3)
-    u = np.zeros(3)
+    return BodyMotion(np.zeros(nb), np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3)),
+                      np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros(nl, np.int64), np.zeros((nl, 3)),
+                      np.zeros((nl, 3, 3)), np.zeros((7, max(E, 3))), np.zeros(E), np.zeros(E), np.zeros(E),
+                      np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros((2, 4, 3)), np.zeros((2, 3, 3)))
+
+
+@njit(cache=True, inline="always")
+def body_motion(q, dq, ddq, D, W):
+    """body_accelerations into the workspace W (a BodyMotion): no allocation."""
+    nj = D.nj
+    bm, bI, br, bw, ba, bal = W.m, W.I, W.r, W.w, W.a, W.al
+    S, tmp, Rq, u = W.S, W.tmp, W.Rq, W.u
+    # the current frame (r, A, w, a, al) and the next (the link tip), swapped at every link
+    r, w, a, al = W.frame[0, 0], W.frame[0, 1], W.frame[0, 2], W.frame[0, 3]
+    r2, w2, a2, al2 = W.frame[1, 0], W.frame[1, 1], W.frame[1, 2], W.frame[1, 3]
+    A, A2 = W.frame_A[0], W.frame_A[1]
+    W.frame[0] = 0.0
+    A[:, :] = 0.0
+    for k in range(3):
+        A[k, k] = 1.0
     ib = 0
     for j in range(nj):
         _acc_offset(r, A, w, a, al, D.j_off[j], r, a)
@@ -667,7 +713,8 @@ def body_accelerations(q, dq, ddq, D):
         al[2] += (w[0] * u[1] - w[1] * u[0]) * dqa + u[2] * ddqa
         for k in range(3):
             w[k] += u[k] * dqa
-        _matmul3(A, _rot_axis(D.j_axis[j], q[nj + j]), tmp)
+        _rot_axis_into(D.j_axis[j], q[nj + j], Rq)
+        _matmul3(A, Rq, tmp)
         A[:, :] = tmp
         _acc_offset(r, A, w, a, al, D.h_c[j], br[ib], ba[ib])
         bm[ib] = D.h_m[j]
@@ -679,14 +726,14 @@ def body_accelerations(q, dq, ddq, D):
         lk = D.j_link[j]
         if lk >= 0:
             _acc_offset(r, A, w, a, al, D.l_off[lk], r, a)
-            root_r[lk] = r
-            root_A[lk] = A
-            first[lk] = ib
+            W.root_r[lk] = r
+            W.root_A[lk] = A
+            W.first[lk] = ib
             e0 = D.l_e0[lk]
             ne = D.l_ne[lk]
-            qv = qe[:ne]
-            dqv = dqe[:ne]
-            ddqv = ddqe[:ne]
+            qv = W.qe[:ne]
+            dqv = W.dqe[:ne]
+            ddqv = W.ddqe[:ne]
             for i in range(ne):
                 qv[i] = q[2 * nj + e0 + i]
                 dqv[i] = dq[2 * nj + e0 + i]
@@ -714,4 +761,14 @@ def body_accelerations(q, dq, ddq, D):
     _matmul3(tmp, A.T, bI[ib])
     bw[ib] = w
     bal[ib] = al
-    return bm, bI, br, bw, ba, bal, first, root_r, root_A
+
+
+@njit(cache=True)
+def body_accelerations(q, dq, ddq, D):
+    """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
+    angular velocity, linear and angular acceleration; plus link roots (first body, position,
+    orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R.
+    (body_motion does it into a reusable workspace.)"""
+    W = body_motion_workspace(D)
+    body_motion(q, dq, ddq, D, W)
+    return W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r, W.root_A

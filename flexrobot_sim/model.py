@@ -26,7 +26,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .kinematics import chain, end_effector, end_effector_series, rigid_gravity_torques
+from .kinematics import (
+    _rigid_gravity_torques_into,
+    chain,
+    end_effector,
+    end_effector_series,
+    rigid_gravity_workspace,
+)
 from .link import LinkTables, build_link_tables
 
 ModelData = namedtuple("ModelData", [
@@ -280,6 +286,7 @@ def gravity_torques(q_joint, D):
 def gravity_torques_series(Qj, D):
     """Rigid gravity torques (n, nj) along Qj (n, nj) (kinematics.rigid_gravity_torques)."""
     out = np.empty_like(Qj)
+    W = rigid_gravity_workspace(D)
     for i in range(Qj.shape[0]):
-        out[i] = rigid_gravity_torques(Qj[i], D)
+        _rigid_gravity_torques_into(Qj[i], D, W, out[i])
     return out

@@ -193,11 +193,14 @@ class Simulator:
         t_out = (k0 + np.arange(n_samples)) / rate
         Q, V, ACC, TAU = (np.zeros((n_samples, D.n)), np.zeros((n_samples, D.n)),
                           np.zeros((n_samples, D.n)), np.zeros((n_samples, D.nj)))
+        DES = [np.zeros((n_samples, D.nj)) for _ in range(3)]       # q_d, dq_d, ddq_d at t_out
         start = 0
         if self._state is None:
             q, v, a, acc = self.initial_state()
             Q[0], V[0], ACC[0] = q, v, acc
-            qd0, dqd0, _ = (x[0] for x in self.desired(np.array([0.0])))
+            for out, x in zip(DES, self.desired(t_out[:1]), strict=True):
+                out[0] = x[0]
+            qd0, dqd0 = DES[0][0], DES[1][0]
             ff0 = feedforward(self.model, self.gains, qd0[None, :])[0]
             TAU[0] = np.clip(self.gains.kp * (qd0 - q[:D.nj]) + self.gains.kd * (dqd0 - v[:D.nj]) + ff0,
                              -self.gains.tau_max, self.gains.tau_max)
@@ -209,10 +212,13 @@ class Simulator:
             ns = n_new * self.substeps
             # step times t_{k+1} of the integrator grid
             t_last = (k0 + start - 1) / rate
-            # step times from integer step indices, so that chunked runs see identical times
+            # step times from integer step indices, so that chunked runs see identical times; the
+            # step ending output sample m is m * substeps, at m / rate exactly like t_out
             k_steps = (k0 + start - 1) * self.substeps + np.arange(ns) + 1
-            t_steps = k_steps / (rate * self.substeps)
+            t_steps = k_steps / self.substeps / rate
             QD, DQD, DDQD = self.desired(t_steps)
+            for out, x in zip(DES, (QD, DQD, DDQD), strict=True):
+                out[start:] = x[self.substeps - 1::self.substeps]
             FF = feedforward(self.model, self.gains, QD)
             sim = self.robot.sim
             out = self._stepper()(D, q, v, a, acc, self.h, ns, self.substeps, np.ascontiguousarray(QD),
@@ -230,8 +236,7 @@ class Simulator:
             Q[start:], V[start:], ACC[start:], TAU[start:] = Qn, Vn, An, Tn
             self._state = (q, v, a, acc)
         self.k_out += n_samples
-        QD, DQD, DDQD = self.desired(t_out)
-        return t_out, Q, V, ACC, TAU, QD, DQD, DDQD
+        return (t_out, Q, V, ACC, TAU, *DES)
 
     def result(self, raw, *, t_task_s: float, cycle_end_s: list[float]) -> SimResult:
         """Assemble a SimResult from advance()'s arrays (EE, section loads, stresses)."""

@@ -16,18 +16,21 @@ section's stress points then follow from section.stresses.
 import numpy as np
 from numba import njit
 
-from .kinematics import body_accelerations, chain
+from .kinematics import body_motion, body_motion_workspace, chain
 
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")
 
 
-@njit(cache=True)
-def _root_loads_one(q, v, acc, D, out):
-    bm, bI, br, bw, ba, bal, first, root_r, root_A = body_accelerations(q, v, acc, D)
+@njit(cache=True, inline="always")
+def _root_loads_one(q, v, acc, D, W, F, Mo, out):
+    """Section loads (nl, 6) of one sample into out; W: a kinematics.BodyMotion workspace, F, Mo:
+    (nl, 3) scratch for the world-frame resultants."""
+    body_motion(q, v, acc, D, W)
+    bm, bI, br, bw, ba, bal, first, root_r = W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r
     nl = first.size
     g = D.g
-    F = np.zeros((nl, 3))
-    Mo = np.zeros((nl, 3))
+    F[:, :] = 0.0
+    Mo[:, :] = 0.0
     for b in range(bm.size):
         if nl == 0 or b < first[0]:
             continue
@@ -35,15 +38,14 @@ def _root_loads_one(q, v, acc, D, out):
         f0 = m * (g[0] - ba[b, 0])
         f1 = m * (g[1] - ba[b, 1])
         f2 = m * (g[2] - ba[b, 2])
-        I = bI[b]
-        w = bw[b]
+        w0, w1, w2 = bw[b, 0], bw[b, 1], bw[b, 2]
         l0, l1, l2 = bal[b, 0], bal[b, 1], bal[b, 2]
-        Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
-        Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
-        Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
-        dL0 = I[0, 0] * l0 + I[0, 1] * l1 + I[0, 2] * l2 + w[1] * Iw2 - w[2] * Iw1
-        dL1 = I[1, 0] * l0 + I[1, 1] * l1 + I[1, 2] * l2 + w[2] * Iw0 - w[0] * Iw2
-        dL2 = I[2, 0] * l0 + I[2, 1] * l1 + I[2, 2] * l2 + w[0] * Iw1 - w[1] * Iw0
+        Iw0 = bI[b, 0, 0] * w0 + bI[b, 0, 1] * w1 + bI[b, 0, 2] * w2
+        Iw1 = bI[b, 1, 0] * w0 + bI[b, 1, 1] * w1 + bI[b, 1, 2] * w2
+        Iw2 = bI[b, 2, 0] * w0 + bI[b, 2, 1] * w1 + bI[b, 2, 2] * w2
+        dL0 = bI[b, 0, 0] * l0 + bI[b, 0, 1] * l1 + bI[b, 0, 2] * l2 + w1 * Iw2 - w2 * Iw1
+        dL1 = bI[b, 1, 0] * l0 + bI[b, 1, 1] * l1 + bI[b, 1, 2] * l2 + w2 * Iw0 - w0 * Iw2
+        dL2 = bI[b, 2, 0] * l0 + bI[b, 2, 1] * l1 + bI[b, 2, 2] * l2 + w0 * Iw1 - w1 * Iw0
         for lk in range(nl):
             if b < first[lk]:
                 continue
@@ -56,20 +58,25 @@ def _root_loads_one(q, v, acc, D, out):
             Mo[lk, 0] += d1 * f2 - d2 * f1 - dL0
             Mo[lk, 1] += d2 * f0 - d0 * f2 - dL1
             Mo[lk, 2] += d0 * f1 - d1 * f0 - dL2
+    root_A = W.root_A
     for lk in range(nl):
-        A0 = root_A[lk]
         for k in range(3):
-            out[lk, k] = A0[0, k] * F[lk, 0] + A0[1, k] * F[lk, 1] + A0[2, k] * F[lk, 2]
-            out[lk, 3 + k] = A0[0, k] * Mo[lk, 0] + A0[1, k] * Mo[lk, 1] + A0[2, k] * Mo[lk, 2]
+            out[lk, k] = root_A[lk, 0, k] * F[lk, 0] + root_A[lk, 1, k] * F[lk, 1] + root_A[lk, 2, k] * F[lk, 2]
+            out[lk, 3 + k] = (root_A[lk, 0, k] * Mo[lk, 0] + root_A[lk, 1, k] * Mo[lk, 1]
+                              + root_A[lk, 2, k] * Mo[lk, 2])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)     # called from the sim thread of sim_node (prefetch.py)
 def root_loads_series(Q, V, ACC, D):
     """Section loads (n, n_links, 6) at every link root for the samples (Q, V, ACC) (n, n_q)."""
     n = Q.shape[0]
-    out = np.zeros((n, D.l_L.size, 6))
+    nl = D.l_L.size
+    out = np.zeros((n, nl, 6))
+    W = body_motion_workspace(D)            # one workspace for the whole series
+    F = np.zeros((nl, 3))
+    Mo = np.zeros((nl, 3))
     for i in range(n):
-        _root_loads_one(Q[i], V[i], ACC[i], D, out[i])
+        _root_loads_one(Q[i], V[i], ACC[i], D, W, F, Mo, out[i])
     return out
 
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -69,10 +70,10 @@ def _centripetal(w, c, out):
 
 
 @njit(cache=True)
-def _shift_inertia_add(P, d, out):
-    """out += X(d)^T P X(d) (P: 6x6 articulated inertia at the displaced point, d: displacement)."""
+def _shift_inertia_add(P, d, out, PX):
+    """out += X(d)^T P X(d) (P: 6x6 articulated inertia at the displaced point, d: displacement;
+    PX: 6x6 scratch)."""
     # row i of P X is X^T applied to row i of P: (p, p' + d x p)
-    PX = np.empty((6, 6))
     for i in range(6):
         a0, a1, a2 = P[i, 0], P[i, 1], P[i, 2]
         PX[i, 0] = a0
@@ -223,8 +224,15 @@ def _cholesky_solve(L, n, x):
 def generalized_forces(q, dq, tau_motor, D):
     """Applied generalized forces Q (n,): Q_M = tau - tau_gear, Q_A = tau_gear, Q_e = -K_el q_e - D_el dq_e
     (model.py's rhs + h), with the block-diagonal K_el, D_el applied link by link (O(n))."""
-    nj = D.nj
     Q = np.zeros(D.n)
+    _generalized_forces_into(q, dq, tau_motor, D, Q)
+    return Q
+
+
+@njit(cache=True)
+def _generalized_forces_into(q, dq, tau_motor, D, Q):
+    """generalized_forces written into Q (every entry)."""
+    nj = D.nj
     for j in range(nj):
         tg = D.c[j] * (q[j] - q[nj + j]) + D.d[j] * (dq[j] - dq[nj + j])
         Q[j] = tau_motor[j] - tg
@@ -238,7 +246,61 @@ def generalized_forces(q, dq, tau_motor, D):
             for k in range(ne):
                 acc -= D.K_el[e0 + i, e0 + k] * q[base + e0 + k] + D.D_el[e0 + i, e0 + k] * dq[base + e0 + k]
             Q[base + e0 + i] = acc
-    return Q
+
+
+class RecursionWork(NamedTuple):
+    """subsystem_solve's arrays (module doc), allocated once by recursion_workspace(D) and reused by
+    every solve of an integration run (nj subsystems, E: the largest number of Ritz coordinates)."""
+
+    Mrr: np.ndarray           # (nj, 6, 6) rigid block at O_j
+    Mre: np.ndarray           # (nj, 6, E)
+    Mee: np.ndarray           # (nj, E, E)
+    br: np.ndarray            # (nj, 6)
+    be: np.ndarray            # (nj, E)
+    Pt: np.ndarray            # (nj, 6, E) tip point velocity and angular velocity per dq_e
+    zt: np.ndarray            # (nj, 6) tip bias acceleration (zero frame acceleration)
+    dtip: np.ndarray          # (nj, 3) tip point - O_j
+    doff: np.ndarray          # (nj, 3) O_j - previous end point
+    zj: np.ndarray            # (nj, 6) bias acceleration of O_j (zero parent acceleration, no ddq_A)
+    ax: np.ndarray            # (nj, 3) joint axis u_j (world)
+    Pend: np.ndarray          # (nj, 6, 6) articulated inertia of everything beyond subsystem j, at its end point
+    bend: np.ndarray          # (nj, 6)
+    Kc: np.ndarray            # (nj, E, 6) M_ee^{-1} M_re^T
+    kc: np.ndarray            # (nj, E) M_ee^{-1} (b_e - Q_e)
+    Ph: np.ndarray            # (nj, 6, 6) condensed subsystem inertia at O_j
+    bh: np.ndarray            # (nj, 6)
+    Dj: np.ndarray            # (nj,) joint pivots
+    Qt: np.ndarray            # (nj,)
+    S: np.ndarray             # scratch of kinematics._link_point
+    JT: np.ndarray            # (3, E) slice Jacobians per dq_e
+    JR: np.ndarray
+    dumJ: np.ndarray          # (3, 1) empty parent Jacobian
+    zero3: np.ndarray         # (3,) zeros, never written
+    qv: np.ndarray            # (E,) one link's q_e, dq_e
+    dqv: np.ndarray
+    m33: np.ndarray           # (5, 3, 3) tmp, Ib, Ab, Aj, Rq
+    v3: np.ndarray            # (11, 3) ob_r, ob_w, ob_aT, ob_aR, u, c, zT, lv, root, aT0, w
+    frame_r: np.ndarray       # (3,) position and orientation of the current end frame
+    frame_A: np.ndarray       # (3, 3)
+    MP: np.ndarray            # (6, E) scratch of _add_elastic_coupling
+    PP: np.ndarray            # (6, E) P_end Psi_t
+    v6: np.ndarray            # (6, 6) fb, ba, Ps, Pc, Ap, Ao
+    Pa: np.ndarray            # (6, 6) articulated inertia handed to the parent
+    PX: np.ndarray            # (6, 6) scratch of _shift_inertia_add
+
+
+@njit(cache=True)
+def recursion_workspace(D):
+    nj = D.nj
+    E = D.l_G.shape[3]
+    return RecursionWork(
+        np.zeros((nj, 6, 6)), np.zeros((nj, 6, E)), np.zeros((nj, E, E)), np.zeros((nj, 6)), np.zeros((nj, E)),
+        np.zeros((nj, 6, E)), np.zeros((nj, 6)), np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj, 6)),
+        np.zeros((nj, 3)), np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros((nj, E, 6)), np.zeros((nj, E)),
+        np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros(nj), np.zeros(nj),
+        np.zeros((7, max(E, 3))), np.zeros((3, E)), np.zeros((3, E)), np.zeros((3, 1)), np.zeros(3),
+        np.zeros(E), np.zeros(E), np.zeros((5, 3, 3)), np.zeros((11, 3)), np.zeros(3), np.zeros((3, 3)),
+        np.zeros((6, E)), np.zeros((6, E)), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6)))
 
 
 @njit(cache=True)
@@ -251,59 +313,44 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     accelerations y_p (q_M,j and q_A,j entries), its two equations are dropped (integrate.py's free set).
     Raises no exception: a non-positive-definite pivot gives NaN entries.
     """
+    y = np.zeros(D.n)
+    _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, ce * D.D_el + ke * D.K_el, presc, y_p,
+                          recursion_workspace(D), y)
+    return y
+
+
+@njit(cache=True)
+def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
+    """subsystem_solve with the Ritz block S_el = ce D_el + ke K_el given (constant over a run), the
+    workspace W (a RecursionWork) and the result written into y (n,)."""
     nj = D.nj
-    n = D.n
-    E = D.l_G.shape[3]
     g = D.g
-    Mrr = np.zeros((nj, 6, 6))
-    Mre = np.zeros((nj, 6, E))
-    Mee = np.zeros((nj, E, E))
-    br = np.zeros((nj, 6))
-    be = np.zeros((nj, E))
-    Pt = np.zeros((nj, 6, E))           # tip point velocity and angular velocity per dq_e
-    zt = np.zeros((nj, 6))              # tip bias acceleration (zero frame acceleration)
-    dtip = np.zeros((nj, 3))            # tip point - O_j
-    doff = np.zeros((nj, 3))            # O_j - previous end point
-    zj = np.zeros((nj, 6))              # bias acceleration of O_j (zero parent acceleration, no ddq_A)
-    ax = np.zeros((nj, 3))              # joint axis u_j (world)
-    Pend = np.zeros((nj, 6, 6))         # articulated inertia of everything beyond subsystem j, at its end point
-    bend = np.zeros((nj, 6))
-    Kc = np.zeros((nj, E, 6))           # M_ee^{-1} M_re^T
-    kc = np.zeros((nj, E))              # M_ee^{-1} (b_e - Q_e)
-    Ph = np.zeros((nj, 6, 6))           # condensed subsystem inertia at O_j
-    bh = np.zeros((nj, 6))
-    Dj = np.zeros(nj)
-    Qt = np.zeros(nj)
-    y = np.zeros(n)
+    Mrr, Mre, Mee, br, be, Pt, zt = W.Mrr, W.Mre, W.Mee, W.br, W.be, W.Pt, W.zt
+    dtip, doff, zj, ax, Pend, bend = W.dtip, W.doff, W.zj, W.ax, W.Pend, W.bend
+    Kc, kc, Ph, bh, Dj, Qt = W.Kc, W.kc, W.Ph, W.bh, W.Dj, W.Qt
+    # the accumulated blocks start from zero; every other array is written before it is read
+    Mrr[:] = 0.0
+    Mre[:] = 0.0
+    Mee[:] = 0.0
+    br[:] = 0.0
+    be[:] = 0.0
+    Pend[:] = 0.0
+    bend[:] = 0.0
     fail = False
 
     # --- 1. kinematics and the local blocks
-    S = np.zeros((7, max(E, 3)))
-    JT = np.zeros((3, E))
-    JR = np.zeros((3, E))
-    dumJ = np.zeros((3, 1))
-    zero3 = np.zeros(3)
-    qv = np.zeros(E)
-    dqv = np.zeros(E)
-    tmp = np.zeros((3, 3))
-    Ib = np.zeros((3, 3))
-    Ab = np.zeros((3, 3))
-    ob_r = np.zeros(3)
-    ob_w = np.zeros(3)
-    ob_aT = np.zeros(3)
-    ob_aR = np.zeros(3)
-    u = np.zeros(3)
-    c = np.zeros(3)
-    zT = np.zeros(3)
-    r = np.zeros(3)
-    A = np.eye(3)
-    w = np.zeros(3)
-    Aj = np.zeros((3, 3))
-    Rq = np.zeros((3, 3))
-    MP = np.zeros((6, E))
-    lv = np.zeros(3)
-    root = np.zeros(3)
-    aT0 = np.zeros(3)
+    S, JT, JR, dumJ, zero3, qv, dqv, MP = W.S, W.JT, W.JR, W.dumJ, W.zero3, W.qv, W.dqv, W.MP
+    tmp, Ib, Ab, Aj, Rq = W.m33[0], W.m33[1], W.m33[2], W.m33[3], W.m33[4]
+    ob_r, ob_w, ob_aT, ob_aR, u, c, zT, lv, root, aT0, w = (W.v3[0], W.v3[1], W.v3[2], W.v3[3], W.v3[4],
+                                                           W.v3[5], W.v3[6], W.v3[7], W.v3[8], W.v3[9],
+                                                           W.v3[10])
+    r = W.frame_r
+    A = W.frame_A
+    r[:] = 0.0
+    w[:] = 0.0
+    A[:, :] = 0.0
+    for k in range(3):
+        A[k, k] = 1.0
     for j in range(nj):
         qa = q[nj + j]
         dqa = dq[nj + j]
@@ -379,7 +426,7 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
             for i in range(ne):
                 be[j, i] -= Q[2 * nj + e0 + i]
                 for k in range(ne):
-                    Mee[j, i, k] += ce * D.D_el[e0 + i, e0 + k] + ke * D.K_el[e0 + i, e0 + k]
+                    Mee[j, i, k] += S_el[e0 + i, e0 + k]
             r[:] = ob_r
             A[:, :] = Ab
             w[:] = ob_w
@@ -394,12 +441,8 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     _add_body(D.p_m, c, Ib, w, zT, zero3, g, Pend[nj - 1], bend[nj - 1])
 
     # --- 2. backward pass: condense each subsystem onto its parent
-    PP = np.zeros((6, E))
-    fb = np.zeros(6)
-    Pa = np.zeros((6, 6))
-    ba = np.zeros(6)
-    Ps = np.zeros(6)
-    Pc = np.zeros(6)
+    PP, Pa, PX = W.PP, W.Pa, W.PX
+    fb, ba, Ps, Pc = W.v6[0], W.v6[1], W.v6[2], W.v6[3]
     for j in range(nj - 1, -1, -1):
         lk = D.j_link[j]
         Mj = Mrr[j]
@@ -408,7 +451,7 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
             ne = D.l_ne[lk]
             d = dtip[j]
             P = Pend[j]
-            _shift_inertia_add(P, d, Mj)
+            _shift_inertia_add(P, d, Mj, PX)
             for a in range(6):
                 acc = bend[j, a]
                 for b in range(6):
@@ -492,12 +535,12 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
                 for b in range(6):
                     Pa[a, b] = Phj[a, b] - Ps[a] * Ps[b] / Dj[j]
         if j > 0:
-            _shift_inertia_add(Pa, doff[j], Pend[j - 1])
+            _shift_inertia_add(Pa, doff[j], Pend[j - 1], PX)
             _shift_force_add(ba, doff[j], bend[j - 1])
 
     # --- 3. forward pass: accelerations
-    Ap = np.zeros(6)
-    Ao = np.zeros(6)
+    Ap, Ao = W.v6[4], W.v6[5]
+    Ap[:] = 0.0
     for j in range(nj):
         _shift_motion(Ap, doff[j], Ao)
         for a in range(6):
@@ -537,7 +580,6 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
             Ap[:] = Ao
     if fail:
         y[:] = np.nan
-    return y
 
 
 @njit(cache=True)
@@ -554,12 +596,12 @@ def accelerations(q, dq, tau_motor, D):
 @njit(cache=True)
 def _recursive_newton(it, q, v, tau, acc_new, D, W):
     """integrate.genalpha_loop's Newton correction by one `subsystem_solve` (genalpha_run doc)."""
-    sMMx, sMA, sAA, mM, presc, gp, bp = W
+    sMMx, sMA, sAA, mM, S_el, presc, bp, R, G, y = W
     n = q.size
     nj = D.nj
     nl = D.l_L.size
     base = 2 * nj
-    G = generalized_forces(q, v, tau, D)
+    _generalized_forces_into(q, v, tau, D, G)
     for j in range(nj):
         G[j] += sMMx[j] * acc_new[j] + sMA[j] * acc_new[nj + j]
         G[nj + j] += sMA[j] * acc_new[j] + sAA[j] * acc_new[nj + j]
@@ -569,9 +611,9 @@ def _recursive_newton(it, q, v, tau, acc_new, D, W):
         for i in range(ne):
             s = 0.0
             for kk in range(ne):
-                s += (gp * D.D_el[e0 + i, e0 + kk] + bp * D.K_el[e0 + i, e0 + kk]) * acc_new[base + e0 + kk]
+                s += S_el[e0 + i, e0 + kk] * acc_new[base + e0 + kk]
             G[base + e0 + i] += s
-    y = subsystem_solve(q, v, D, G, mM, sMA, sAA, gp, bp, presc, acc_new)
+    _subsystem_solve_into(q, v, D, G, mM, sMA, sAA, S_el, presc, acc_new, R, y)
     big = 0.0
     for i in range(n):
         dx = y[i] - acc_new[i]
@@ -582,7 +624,7 @@ def _recursive_newton(it, q, v, tau, acc_new, D, W):
     return big
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)     # sim_node simulates in a thread (prefetch.py)
 def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
                  presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
     """integrate.genalpha_run with each Newton iteration done by the O(n) recursion.
@@ -607,7 +649,9 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
         sMA[j] = -(gp * D.d[j] + bp * D.c[j])
         sAA[j] = gp * D.d[j] + bp * D.c[j]
         mM[j] = D.rotor[j] + sMMx[j]
-    W = (sMMx, sMA, sAA, mM, presc, gp, bp)
+    n = D.n
+    S_el = gp * D.D_el + bp * D.K_el         # the Ritz part of gamma' C + beta' K, constant
+    W = (sMMx, sMA, sAA, mM, S_el, presc, bp, recursion_workspace(D), np.zeros(n), np.zeros(n))
     return integrate.genalpha_loop(_recursive_newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
                                    DDQD, FF, kp, kd, tau_max, presc, am, af, beta, gamma, tol, maxit)
 
