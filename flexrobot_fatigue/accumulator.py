@@ -216,6 +216,14 @@ def _unhex(items, what: str) -> np.ndarray:
         raise UserError(f"accumulator state: {what} is not a list of hex floats") from None
 
 
+def load_kernels(material: Material) -> None:
+    """Compile, or load from numba's cache, the kernels of feed() and result(), on a 3-sample
+    history: a node calls this at start-up, so that its first message does not wait ~1 s."""
+    acc = DamageAccumulator(material, angles_deg=[0.0])
+    acc.feed(np.array([0.0, 1e-3, 2e-3]), np.array([0.0, 1.0, 0.0]), np.zeros(3))
+    acc.result()
+
+
 class DamageAccumulator:
     """Algorithm 2 over a stream of (t, sigma, tau) chunks; see the module docstring."""
 

@@ -309,6 +309,14 @@ def checked_analysis(material: str, angles_deg, haigh: str, miner: str, material
     return angles, materials
 
 
+def load_kernels(materials: dict) -> None:
+    """The analysing nodes' start-up: the accumulator kernels ready before the first message."""
+    from flexrobot_fatigue.accumulator import load_kernels as load
+    from flexrobot_fatigue.material import DEFAULT_MATERIAL
+
+    load(materials.get(DEFAULT_MATERIAL) or next(iter(materials.values())))
+
+
 def param(node, name: str, default, description: str = ""):
     """Declare a parameter with a default and a description, return its value."""
     from rcl_interfaces.msg import ParameterDescriptor

@@ -175,6 +175,7 @@ class FatigueNode:
                       "feed the accumulators in blocks of at least this many samples (1 = every message): "
                       "less overhead per sample, the same results (fed before every output)"))
         self.core = FatigueAnalysis(**analysis, feed_block_samples=block)
+        common.load_kernels(self.core.materials)
         self.work = common.WorkCounter()
         self.input = common.StressInput(self.core, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.cycle_ends: list[tuple[int, str]] = []

@@ -174,6 +174,7 @@ class MonitorNode:
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
         self.life = ServiceLife(**analysis, design_life_s=design)
+        common.load_kernels(self.life.materials)
         self._save = state_file.save_state
         saved = state_file.load_state(self.path)
         if saved is not None:
