@@ -2,7 +2,7 @@
 topics.py (messages built by streams.py, published as raw CDR bytes).
 
 It steps on sim time, not on wall timers: the simulation is advanced chunk by chunk
-(simulate.stream, a chunk ahead in a background thread: prefetch.py) and each batch is published when the wall clock reaches
+(simulate.stream) and each batch is published when the wall clock reaches
 ``t_batch_end / real_time_factor`` (absolute deadlines, so no drift); real_time_factor 0 publishes
 as fast as the subscribers take the data (reliable keep-all publishers block on a full reader).
 /clock carries the sim time of the last sample of each batch. RUN_INFO (latched) describes the
@@ -11,14 +11,12 @@ run at the start and again, with t_task_s and J_osc_m, at the end.
 
 import sys
 import time
-from contextlib import closing
 
 from flexrobot_fatigue import topics
 from flexrobot_fatigue.errors import UserError
 from flexrobot_fatigue.nodes import common
 from flexrobot_sim import streams
 from flexrobot_sim.nodes.recorder_node import message_class
-from flexrobot_sim.prefetch import prefetch
 
 
 class SimNode:
@@ -73,29 +71,26 @@ class SimNode:
         wall0 = t0 = None
         first = last_chunk = None
         batch: list = []
-        # the next chunk is simulated (GIL released) while this one is encoded and published
-        chunks = prefetch(stream(robot, chunk_s=self.chunk_s, cycles=cycles, rate_hz=self.rate_hz))
-        with closing(chunks):                       # on a stop: end the simulation thread too
-            for chunk in chunks:
-                if enc is None:
-                    enc = streams.SimStreamEncoder.from_result(chunk, batch_size=self.batch_size)
-                    first = chunk
-                    for msg in enc.run_info_messages(chunk, final=False):
-                        self._publish(msg)
-                    wall0, t0 = time.monotonic(), float(chunk.t_s[0])
-                    self.log.info(f"simulating {robot.name}: {len(chunk.stress_point_names)} stress points, "
-                                  f"{self.rate_hz:g} Hz, real-time factor {self.rtf:g}, "
-                                  f"{'endless' if cycles is None else cycles} cycle(s)")
-                last_chunk = chunk
-                for msg in enc.encode(chunk):
-                    batch.append(msg)
-                    if msg.topic == topics.CLOCK:       # a batch is complete: publish it at its sim time
-                        self._send(batch, msg.log_time_ns / 1e9, wall0, t0)
-                        batch = []
-                self.executor.spin_once(timeout_sec=0)
-                if self.stop.requested:
-                    self.log.info(f"{self.stop.signal_name}: stopping the simulation")
-                    break
+        for chunk in stream(robot, chunk_s=self.chunk_s, cycles=cycles, rate_hz=self.rate_hz):
+            if enc is None:
+                enc = streams.SimStreamEncoder.from_result(chunk, batch_size=self.batch_size)
+                first = chunk
+                for msg in enc.run_info_messages(chunk, final=False):
+                    self._publish(msg)
+                wall0, t0 = time.monotonic(), float(chunk.t_s[0])
+                self.log.info(f"simulating {robot.name}: {len(chunk.stress_point_names)} stress points, "
+                              f"{self.rate_hz:g} Hz, real-time factor {self.rtf:g}, "
+                              f"{'endless' if cycles is None else cycles} cycle(s)")
+            last_chunk = chunk
+            for msg in enc.encode(chunk):
+                batch.append(msg)
+                if msg.topic == topics.CLOCK:       # a batch is complete: publish it at its sim time
+                    self._send(batch, msg.log_time_ns / 1e9, wall0, t0)
+                    batch = []
+            self.executor.spin_once(timeout_sec=0)
+            if self.stop.requested:
+                self.log.info(f"{self.stop.signal_name}: stopping the simulation")
+                break
         if enc is None:
             return
         if not self.stop.requested:
