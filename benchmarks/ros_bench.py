@@ -59,6 +59,10 @@ def start(name, params, env, work):
     return proc
 
 
+def log_has(proc, pattern) -> bool:
+    return re.search(pattern, proc.log_path.read_text()) is not None
+
+
 def log_time(proc, pattern):
     """Wall time (s) of the first log line matching pattern (rcutils stamps lines with wall time)."""
     for line in proc.log_path.read_text().splitlines():
@@ -86,19 +90,35 @@ class Probe:
         self.ex.add_node(self.node)
         self.done_at = None
         self.want_t = None
-        self.node.create_subscription(JointTrajectory, topics.FATIGUE, self._on, stream_qos(), raw=True)
+        self.seen = (0, None)                      # fatigue messages received, last t_task_s
+        self.sub = self.node.create_subscription(JointTrajectory, topics.FATIGUE, self._on, stream_qos(), raw=True)
+
+    def wait_matched(self, timeout_s=60.0):
+        """Until the fatigue node's publisher is matched (its outputs are volatile: a result
+        published before the match would never arrive here)."""
+        deadline = time.monotonic() + timeout_s
+        while self.sub.get_publisher_count() < 1:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the fatigue node's output was not matched")
+            self.ex.spin_once(timeout_sec=0.05)
 
     def _on(self, data):
         msg = cdr.decode_trajectory(data)
         t_task = [v for n, v in zip(msg.joint_names, msg.positions[0], strict=True) if n.endswith(".t_task_s")]
+        self.seen = (self.seen[0] + 1, t_task[0] if t_task else None)
         if self.want_t is not None and self.done_at is None and t_task and t_task[0] >= self.want_t - 1e-9:
             self.done_at = time.time()
 
-    def wait(self, proc, timeout=600.0):
+    def wait(self, procs, started, timeout=600.0):
+        """Spin until the fatigue result covers the run; CPU s per process between started() and then."""
         deadline = time.monotonic() + timeout
+        cpu0 = None
         while self.done_at is None and time.monotonic() < deadline:
-            self.ex.spin_once(timeout_sec=0.05)
-        return self.done_at
+            self.ex.spin_once(timeout_sec=0.01)
+            if cpu0 is None and started():
+                cpu0 = [cpu_s(p) for p in procs]
+        used = [cpu_s(p) - c for p, c in zip(procs, cpu0, strict=True)] if cpu0 and self.done_at else None
+        return self.done_at, used
 
     def close(self):
         import rclpy
@@ -106,6 +126,12 @@ class Probe:
         self.ex.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.ctx)
+
+
+def cpu_s(proc) -> float:
+    """CPU seconds (user + system, all threads) the process has used so far (Linux /proc)."""
+    fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def stop_all(procs):
@@ -154,6 +180,7 @@ def bench_chain(source, env, work, *, n_samples, t_last_s, extra):
     out = work / "chain.mcap"
     rec = start("recorder_node", {"output": str(out)}, env, work)
     fat = start("fatigue_node", {"miner": "elementary", "publish_rate_hz": 10.0}, env, work)
+    probe.wait_matched()
     wait = [f"{topics.STRESS}=2", f"{topics.TASK_CYCLE}=2"] + [
         f"{t}=1" for t in topics.SIM_TOPICS if t not in (topics.STRESS, topics.TASK_CYCLE)]
     if source == "sim_node":
@@ -163,17 +190,23 @@ def bench_chain(source, env, work, *, n_samples, t_last_s, extra):
         src = start("player_node", {"rate": 0.0, "wait_for_subscribers": wait, **extra}, env, work)
         start_pattern = "playing"
     try:
-        done = probe.wait(src, Probe.timeout_s)
+        done, used = probe.wait([src, rec, fat], lambda: log_has(src, start_pattern), Probe.timeout_s)
         src.wait(600)
         t0 = log_time(src, start_pattern)
         if done is None:
-            raise RuntimeError(f"no complete fatigue result; logs in {work}")
+            raise RuntimeError(f"no complete fatigue result (received {probe.seen[0]} fatigue messages, the last "
+                               f"at t_task = {probe.seen[1]} s, waiting for {t_last_s} s); logs in {work}")
     finally:
         stop_all([src, rec, fat])
         probe.close()
     lost = loss_report(out)
     analysed = int(re.search(r"final \((\d+) samples", fat.log_path.read_text()).group(1))
-    return n_samples / (done - t0), lost + (n_samples - analysed)
+    cpu_us = {p.log_path.stem: u / n_samples * 1e6 for p, u in zip((src, rec, fat), used, strict=True)}
+    return n_samples / (done - t0), lost + (n_samples - analysed), cpu_us
+
+
+def cpu_text(cpu_us) -> str:
+    return ", ".join(f"{k} {v:.1f}" for k, v in cpu_us.items()) + f"; total {sum(cpu_us.values()):.1f} us"
 
 
 def tiled_run(tile):
@@ -221,9 +254,27 @@ def bench_encode():
     return ours, typed
 
 
+_BURN = ("import time, numpy as np; a = np.random.default_rng(0).random((200, 200)); t0 = time.perf_counter()\n"
+         "for _ in range(300): np.linalg.solve(a, a)\nprint(time.perf_counter() - t0)")
+
+
+def bench_core_capacity() -> float:
+    """Effective parallel cores for single-threaded work: one CPU-bound process alone against two
+    at once (2.0 on two free cores; less when the cores are shared, e.g. hyperthreads or load)."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+
+    def burn(k):
+        procs = [subprocess.Popen([sys.executable, "-c", _BURN], stdout=subprocess.PIPE, text=True, env=env)
+                 for _ in range(k)]
+        return max(float(p.communicate()[0]) for p in procs)
+
+    alone = min(burn(1) for _ in range(2))
+    return 2 * alone / burn(2)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cycles", type=int, default=3, help="task cycles for the sim runs")
+    ap.add_argument("--cycles", type=int, default=10, help="task cycles for the sim runs")
     ap.add_argument("--tile", type=int, default=25, help="cycles in the played file")
     ap.add_argument("--timeout", type=float, default=300.0, help="give up on a chain after, s")
     args = ap.parse_args()
@@ -232,6 +283,7 @@ def main():
     work = Path(tempfile.mkdtemp(prefix="ros_bench_"))
     n_points = 8
 
+    print(f"effective parallel cores (2 CPU-bound processes): {bench_core_capacity():.2f} of 2")
     lib = bench_library_rtf(args.cycles)
     node_rtf = bench_sim_node_rtf(args.cycles, env_for(base), work)
     print(f"sim RTF ({args.cycles} cycles, as fast as possible): sim_node {node_rtf:.2f}  |  "
@@ -241,10 +293,11 @@ def main():
     from flexrobot_sim.simulate import Simulator
 
     n = Simulator(load_robot(), rate_hz=1000.0, cycles=args.cycles).n_total
-    rate, lost = bench_chain("sim_node", env_for(base + 1), work, n_samples=n, t_last_s=(n - 1) / 1000,
+    rate, lost, cpu_us = bench_chain("sim_node", env_for(base + 1), work, n_samples=n, t_last_s=(n - 1) / 1000,
                              extra={"cycles": args.cycles})
     print(f"sim_node -> recorder + fatigue_node: {rate:,.0f} stress samples/s "
-          f"({rate * n_points:,.0f} point samples/s), lost {lost}  (bounded by the simulation)")
+          f"({rate * n_points:,.0f} point samples/s), lost {lost}; target 20,000: x{rate / 20000:.2f}")
+    print(f"  CPU per stress sample: {cpu_text(cpu_us)} (2 cores: 100 us/sample = 20,000/s)")
 
     from flexrobot_sim.bag import write_run_mcap
 
@@ -253,10 +306,11 @@ def main():
         path = work / f"tiled_{batch}.mcap"
         write_run_mcap(path, run, batch_size=batch)
         m = run.t_s.size
-        rate, lost = bench_chain("player_node", env_for(base + 2 + batch % 7), work, n_samples=m,
+        rate, lost, cpu_us = bench_chain("player_node", env_for(base + 2 + batch % 7), work, n_samples=m,
                                  t_last_s=float(run.t_s[-1]), extra={"bag": str(path)})
         print(f"player_node -> recorder + fatigue_node, batch {batch}: {rate:,.0f} stress samples/s "
               f"({rate * n_points:,.0f} point samples/s), lost {lost}; target 20,000: x{rate / 20000:.2f}")
+        print(f"  CPU per stress sample: {cpu_text(cpu_us)}")
 
     ours, typed = bench_encode()
     print(f"encode a 50-sample stress batch: flexrobot cdr {ours * 1e6:.0f} us  |  rclpy typed + serialize "

@@ -226,7 +226,7 @@ def _direct_newton(it, q, v, tau, acc, D, W):
     return big
 
 
-@njit(cache=True, nogil=True)     # sim_node simulates in a thread (prefetch.py)
+@njit(cache=True)
 def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
                  presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
     """Integrate nsteps steps of size h from state (q0, v0, a0 pseudo-acc, acc0 = ddq).

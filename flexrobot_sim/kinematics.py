@@ -498,7 +498,7 @@ def end_effector(q, D):
     return out
 
 
-@njit(cache=True, nogil=True)     # called from the sim thread of sim_node (prefetch.py)
+@njit(cache=True)
 def end_effector_series(Q, D):
     """End-effector positions (n, 3) for the rows of Q (n, n_q)."""
     out = np.empty((Q.shape[0], 3))

@@ -66,7 +66,7 @@ def _root_loads_one(q, v, acc, D, W, F, Mo, out):
                               + root_A[lk, 2, k] * Mo[lk, 2])
 
 
-@njit(cache=True, nogil=True)     # called from the sim thread of sim_node (prefetch.py)
+@njit(cache=True)
 def root_loads_series(Q, V, ACC, D):
     """Section loads (n, n_links, 6) at every link root for the samples (Q, V, ACC) (n, n_q)."""
     n = Q.shape[0]

@@ -624,7 +624,7 @@ def _recursive_newton(it, q, v, tau, acc_new, D, W):
     return big
 
 
-@njit(cache=True, nogil=True)     # sim_node simulates in a thread (prefetch.py)
+@njit(cache=True)
 def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
                  presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
     """integrate.genalpha_run with each Newton iteration done by the O(n) recursion.
