@@ -18,7 +18,10 @@ is the exact Lagrange equation of the kinetic energy 1/2 sum (m v.v + omega.I om
 
 z = (q_A, q_e) are the mechanical coordinates (the motor coordinates q_M only couple through the
 gear spring).  The arrays come from model.build_model (a ModelData named tuple).  The hot loops
-write into preallocated arrays (no temporaries), which is what makes one evaluation ~10 us.
+write into preallocated arrays (no temporaries; the series functions allocate their workspace once),
+and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
+the reference counting of their array arguments, which otherwise costs an atomic operation per
+array per call and dominated these kernels.
 """
 
 from typing import NamedTuple
@@ -94,6 +97,29 @@ def _matmul3(A, B, out):
     for i in range(3):
         for j in range(3):
             out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+# Element loops instead of numba's slice assignment (x[:] = y, x[i] = row): that one keeps reference-
+# count operations the compiler cannot prune, and they then block the pruning of the function's
+# other ones (an atomic operation each, the dominant cost of these small kernels).
+@njit(cache=True, inline="always")
+def _copy_vec(src, dst):
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, inline="always")
+def _copy_mat(src, dst):
+    for i in range(src.shape[0]):
+        for k in range(src.shape[1]):
+            dst[i, k] = src[i, k]
+
+
+@njit(cache=True, inline="always")
+def _set_identity3(A):
+    for i in range(3):
+        for k in range(3):
+            A[i, k] = 1.0 if i == k else 0.0
 
 
 @njit(cache=True, inline="always")
@@ -196,7 +222,7 @@ def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A
     _matmul3(A0, Rrel, o_A)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)     # not inlined like the others: ~2 % of the recursion for ~30 s less cold compilation
 def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
                 o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
     """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
@@ -444,10 +470,8 @@ def _end_effector_into(q, D, S, out):
     Walks the chain to the last tip frame (r, A) and adds the end-effector offset."""
     nj = D.nj
     A, R, T, tmp = S[0], S[1], S[2], S[3]
-    A[:, :] = 0.0
+    _set_identity3(A)
     r0 = r1 = r2 = 0.0
-    for k in range(3):
-        A[k, k] = 1.0
     for j in range(nj):
         off = D.j_off[j]
         r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
@@ -483,7 +507,7 @@ def _end_effector_into(q, D, S, out):
             r2 += A[2, 0] * rho0 + A[2, 1] * rho1 + A[2, 2] * rho2
             _cardan_xyz(p0, p1, p2, R, T)
             _matmul3(A, R, tmp)
-            A[:, :] = tmp
+            _copy_mat(tmp, A)
     e = D.ee_off
     out[0] = r0 + (A[0, 0] * e[0] + A[0, 1] * e[1] + A[0, 2] * e[2])
     out[1] = r1 + (A[1, 0] * e[0] + A[1, 1] * e[1] + A[1, 2] * e[2])
@@ -530,12 +554,12 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
     nj = D.nj
     # joint positions/axes and body COG moments, walking the rigid chain
     pj, uj, mr, mm, S = W
-    mr[:, :] = 0.0              # sum m r of the bodies of joint j (index nj: payload)
-    mm[:] = 0.0
+    for b in range(nj + 1):     # mr: sum m r of the bodies of joint j (index nj: payload)
+        mm[b] = 0.0
+        for k in range(3):
+            mr[b, k] = 0.0
     A, tmp, R = S[0], S[1], S[2]
-    A[:, :] = 0.0
-    for k in range(3):
-        A[k, k] = 1.0
+    _set_identity3(A)
     r0 = r1 = r2 = 0.0
     for j in range(nj):
         off = D.j_off[j]
@@ -543,12 +567,12 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
         r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
         _matmul3(A, D.j_R[j], tmp)
-        A[:, :] = tmp
+        _copy_mat(tmp, A)
         _matvec(A, D.j_axis[j], uj[j])
         pj[j, 0], pj[j, 1], pj[j, 2] = r0, r1, r2
         _rot_axis_into(D.j_axis[j], q_joint[j], R)
         _matmul3(A, R, tmp)
-        A[:, :] = tmp
+        _copy_mat(tmp, A)
         hc = D.h_c[j]
         hm = D.h_m[j]
         mm[j] += hm
@@ -696,15 +720,14 @@ def body_motion(q, dq, ddq, D, W):
     r, w, a, al = W.frame[0, 0], W.frame[0, 1], W.frame[0, 2], W.frame[0, 3]
     r2, w2, a2, al2 = W.frame[1, 0], W.frame[1, 1], W.frame[1, 2], W.frame[1, 3]
     A, A2 = W.frame_A[0], W.frame_A[1]
-    W.frame[0] = 0.0
-    A[:, :] = 0.0
     for k in range(3):
-        A[k, k] = 1.0
+        r[k] = w[k] = a[k] = al[k] = 0.0
+    _set_identity3(A)
     ib = 0
     for j in range(nj):
         _acc_offset(r, A, w, a, al, D.j_off[j], r, a)
         _matmul3(A, D.j_R[j], tmp)
-        A[:, :] = tmp
+        _copy_mat(tmp, A)
         _matvec(A, D.j_axis[j], u)
         dqa = dq[nj + j]
         ddqa = ddq[nj + j]
@@ -715,19 +738,19 @@ def body_motion(q, dq, ddq, D, W):
             w[k] += u[k] * dqa
         _rot_axis_into(D.j_axis[j], q[nj + j], Rq)
         _matmul3(A, Rq, tmp)
-        A[:, :] = tmp
+        _copy_mat(tmp, A)
         _acc_offset(r, A, w, a, al, D.h_c[j], br[ib], ba[ib])
         bm[ib] = D.h_m[j]
         _matmul3(A, D.h_I[j], tmp)
         _matmul3(tmp, A.T, bI[ib])
-        bw[ib] = w
-        bal[ib] = al
+        _copy_vec(w, bw[ib])
+        _copy_vec(al, bal[ib])
         ib += 1
         lk = D.j_link[j]
         if lk >= 0:
             _acc_offset(r, A, w, a, al, D.l_off[lk], r, a)
-            W.root_r[lk] = r
-            W.root_A[lk] = A
+            _copy_vec(r, W.root_r[lk])
+            _copy_mat(A, W.root_A[lk])
             W.first[lk] = ib
             e0 = D.l_e0[lk]
             ne = D.l_ne[lk]
@@ -759,8 +782,8 @@ def body_motion(q, dq, ddq, D, W):
     bm[ib] = D.p_m
     _matmul3(A, D.p_I, tmp)
     _matmul3(tmp, A.T, bI[ib])
-    bw[ib] = w
-    bal[ib] = al
+    _copy_vec(w, bw[ib])
+    _copy_vec(al, bal[ib])
 
 
 @njit(cache=True)

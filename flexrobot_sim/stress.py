@@ -29,8 +29,9 @@ def _root_loads_one(q, v, acc, D, W, F, Mo, out):
     bm, bI, br, bw, ba, bal, first, root_r = W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r
     nl = first.size
     g = D.g
-    F[:, :] = 0.0
-    Mo[:, :] = 0.0
+    for lk in range(nl):
+        for k in range(3):
+            F[lk, k] = Mo[lk, k] = 0.0
     for b in range(bm.size):
         if nl == 0 or b < first[0]:
             continue

@@ -156,8 +156,8 @@ def _add_body(m, c, I, w, zT, zR, g, P, b):
 @njit(cache=True)
 def _add_elastic_coupling(m, c, I, JT, JR, ne, f0, f1, f2, n0, n1, n2, Mre, Mee, be, MP):
     """Coupling of a slice with its link's Ritz coordinates (JT, JR: COG velocity and angular
-    velocity per dq_e): M_re += X(c)^T diag(m, I) Psi, M_ee += Psi^T diag(m, I) Psi, b_e += Psi^T F.
-    MP: scratch (6, >= ne)."""
+    velocity per dq_e): M_re += X(c)^T diag(m, I) Psi, M_ee += Psi^T diag(m, I) Psi (its lower
+    triangle, all that _cholesky reads), b_e += Psi^T F.  MP: scratch (6, >= ne)."""
     for i in range(ne):
         t0, t1, t2 = m * JT[0, i], m * JT[1, i], m * JT[2, i]
         r0 = I[0, 0] * JR[0, i] + I[0, 1] * JR[1, i] + I[0, 2] * JR[2, i]
@@ -177,12 +177,9 @@ def _add_elastic_coupling(m, c, I, JT, JR, ne, f0, f1, f2, n0, n1, n2, Mre, Mee,
         Mre[5, i] += r2 + c[0] * t1 - c[1] * t0
         be[i] += JT[0, i] * f0 + JT[1, i] * f1 + JT[2, i] * f2 + JR[0, i] * n0 + JR[1, i] * n1 + JR[2, i] * n2
     for i in range(ne):
-        for k in range(i, ne):
-            acc = (JT[0, i] * MP[0, k] + JT[1, i] * MP[1, k] + JT[2, i] * MP[2, k]
-                   + JR[0, i] * MP[3, k] + JR[1, i] * MP[4, k] + JR[2, i] * MP[5, k])
-            Mee[i, k] += acc
-            if k != i:
-                Mee[k, i] += acc
+        for k in range(i + 1):
+            Mee[i, k] += (JT[0, k] * MP[0, i] + JT[1, k] * MP[1, i] + JT[2, k] * MP[2, i]
+                          + JR[0, k] * MP[3, i] + JR[1, k] * MP[4, i] + JR[2, k] * MP[5, i])
 
 
 @njit(cache=True)
@@ -217,6 +214,25 @@ def _cholesky_solve(L, n, x):
         for k in range(i + 1, n):
             t -= L[k, i] * x[k]
         x[i] = t / L[i, i]
+
+
+@njit(cache=True)
+def _cholesky_solve_columns(L, n, X):
+    """_cholesky_solve of every column of X (leading n rows), the same arithmetic per column; the
+    columns are interleaved so that their independent divisions overlap instead of queueing."""
+    m = X.shape[1]
+    for i in range(n):
+        for c in range(m):
+            t = X[i, c]
+            for k in range(i):
+                t -= L[i, k] * X[k, c]
+            X[i, c] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        for c in range(m):
+            t = X[i, c]
+            for k in range(i + 1, n):
+                t -= L[k, i] * X[k, c]
+            X[i, c] = t / L[i, i]
 
 
 # ----------------------------------------------------------------------------- the recursion
@@ -254,7 +270,7 @@ class RecursionWork(NamedTuple):
 
     Mrr: np.ndarray           # (nj, 6, 6) rigid block at O_j
     Mre: np.ndarray           # (nj, 6, E)
-    Mee: np.ndarray           # (nj, E, E)
+    Mee: np.ndarray           # (nj, E, E) its lower triangle (all that _cholesky reads)
     br: np.ndarray            # (nj, 6)
     be: np.ndarray            # (nj, E)
     Pt: np.ndarray            # (nj, 6, E) tip point velocity and angular velocity per dq_e
@@ -265,8 +281,7 @@ class RecursionWork(NamedTuple):
     ax: np.ndarray            # (nj, 3) joint axis u_j (world)
     Pend: np.ndarray          # (nj, 6, 6) articulated inertia of everything beyond subsystem j, at its end point
     bend: np.ndarray          # (nj, 6)
-    Kc: np.ndarray            # (nj, E, 6) M_ee^{-1} M_re^T
-    kc: np.ndarray            # (nj, E) M_ee^{-1} (b_e - Q_e)
+    Kc: np.ndarray            # (nj, E, 7) M_ee^{-1} (M_re^T, b_e - Q_e): kc is the last column
     Ph: np.ndarray            # (nj, 6, 6) condensed subsystem inertia at O_j
     bh: np.ndarray            # (nj, 6)
     Dj: np.ndarray            # (nj,) joint pivots
@@ -296,7 +311,7 @@ def recursion_workspace(D):
     return RecursionWork(
         np.zeros((nj, 6, 6)), np.zeros((nj, 6, E)), np.zeros((nj, E, E)), np.zeros((nj, 6)), np.zeros((nj, E)),
         np.zeros((nj, 6, E)), np.zeros((nj, 6)), np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj, 6)),
-        np.zeros((nj, 3)), np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros((nj, E, 6)), np.zeros((nj, E)),
+        np.zeros((nj, 3)), np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros((nj, E, 7)),
         np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros(nj), np.zeros(nj),
         np.zeros((7, max(E, 3))), np.zeros((3, E)), np.zeros((3, E)), np.zeros((3, 1)), np.zeros(3),
         np.zeros(E), np.zeros(E), np.zeros((5, 3, 3)), np.zeros((11, 3)), np.zeros(3), np.zeros((3, 3)),
@@ -327,7 +342,7 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     g = D.g
     Mrr, Mre, Mee, br, be, Pt, zt = W.Mrr, W.Mre, W.Mee, W.br, W.be, W.Pt, W.zt
     dtip, doff, zj, ax, Pend, bend = W.dtip, W.doff, W.zj, W.ax, W.Pend, W.bend
-    Kc, kc, Ph, bh, Dj, Qt = W.Kc, W.kc, W.Ph, W.bh, W.Dj, W.Qt
+    Kc, Ph, bh, Dj, Qt = W.Kc, W.Ph, W.bh, W.Dj, W.Qt
     # the accumulated blocks start from zero; every other array is written before it is read
     Mrr[:] = 0.0
     Mre[:] = 0.0
@@ -425,7 +440,7 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
             # elastic forces and the local shift of the Ritz block
             for i in range(ne):
                 be[j, i] -= Q[2 * nj + e0 + i]
-                for k in range(ne):
+                for k in range(i + 1):
                     Mee[j, i, k] += S_el[e0 + i, e0 + k]
             r[:] = ob_r
             A[:, :] = Ab
@@ -477,27 +492,24 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
                 for a in range(6):
                     acc += Pt[j, a, i] * fb[a]
                 be[j, i] += acc
-                for k in range(ne):
+                for k in range(i + 1):          # the lower triangle (all that _cholesky reads)
                     acc = 0.0
                     for a in range(6):
                         acc += Pt[j, a, i] * PP[a, k]
                     Me[i, k] += acc
-            # condense the Ritz coordinates: Kc = M_ee^{-1} M_re^T, kc = M_ee^{-1} (b_e - Q_e)
+            # condense the Ritz coordinates: Kc = M_ee^{-1} (M_re^T, b_e - Q_e), one solve of 7 columns
             if not _cholesky(Me, ne):
                 fail = True
-            for a in range(6):
-                col = Kc[j, :ne, a]
-                for i in range(ne):
-                    col[i] = Mre[j, a, i]
-                _cholesky_solve(Me, ne, col)
-            kcol = kc[j, :ne]
+            Kj = Kc[j]
             for i in range(ne):
-                kcol[i] = be[j, i]
-            _cholesky_solve(Me, ne, kcol)
+                for a in range(6):
+                    Kj[i, a] = Mre[j, a, i]
+                Kj[i, 6] = be[j, i]
+            _cholesky_solve_columns(Me, ne, Kj)
             for a in range(6):
                 acc = bj[a]
                 for i in range(ne):
-                    acc -= Mre[j, a, i] * kcol[i]
+                    acc -= Mre[j, a, i] * Kj[i, 6]
                 bh[j, a] = acc
                 for b in range(6):
                     acc = Mj[a, b]
@@ -569,7 +581,7 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
             for a in range(6):
                 Ap[a] += zt[j, a]
             for i in range(ne):
-                acc = kc[j, i]
+                acc = Kc[j, i, 6]
                 for b in range(6):
                     acc += Kc[j, i, b] * Ao[b]
                 ye = -acc
