@@ -5,12 +5,13 @@ Prints, in one run:
      its peer, the bare library simulation (simulate.stream in-process, no ROS);
   2. end-to-end stress throughput sim_node -> recorder_node + fatigue_node with nothing lost
      (stress samples/s; one sample = sigma and tau of every critical point), checked by the
-     recorder's loss report and the sample count the fatigue node analysed;
+     recorder's loss report and the sample count the fatigue node analysed: --repeat runs at the
+     default batch size (median, min, max), then one at batch_size 50;
   3. the same chain fed by player_node at rate 0 (the transport and the consumers without the
      simulation), for two batch sizes: stress samples/s, against the 20,000 samples/s target;
   4. encoding a stress batch: flexrobot's CDR encoder against rclpy typed messages + serialize.
 
-Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N] [--timeout S]
+Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N] [--timeout S] [--repeat N]
 """
 
 import argparse
@@ -33,6 +34,7 @@ sys.path.insert(0, str(REPO))
 
 from flexrobot_fatigue import cdr, topics  # noqa: E402
 from flexrobot_fatigue.nodes.common import stream_qos  # noqa: E402
+from flexrobot_sim.streams import DEFAULT_BATCH  # noqa: E402
 
 MODULES = {
     "sim_node": "flexrobot_sim.nodes.sim_node",
@@ -277,6 +279,7 @@ def main():
     ap.add_argument("--cycles", type=int, default=10, help="task cycles for the sim runs")
     ap.add_argument("--tile", type=int, default=25, help="cycles in the played file")
     ap.add_argument("--timeout", type=float, default=300.0, help="give up on a chain after, s")
+    ap.add_argument("--repeat", type=int, default=3, help="sim chain runs (the machine is noisy: median)")
     args = ap.parse_args()
     Probe.timeout_s = args.timeout
     base = 1 + os.getpid() % 90
@@ -293,16 +296,26 @@ def main():
     from flexrobot_sim.simulate import Simulator
 
     n = Simulator(load_robot(), rate_hz=1000.0, cycles=args.cycles).n_total
+    runs = []
+    for k in range(args.repeat):
+        rate, lost, cpu_us = bench_chain("sim_node", env_for(base + 1), work, n_samples=n, t_last_s=(n - 1) / 1000,
+                                         extra={"cycles": args.cycles})
+        runs.append((rate, lost, cpu_us))
+        print(f"sim_node -> recorder + fatigue_node, run {k + 1}/{args.repeat} (batch {DEFAULT_BATCH}): "
+              f"{rate:,.0f} stress samples/s ({rate * n_points:,.0f} point samples/s), lost {lost}")
+        print(f"  CPU per stress sample: {cpu_text(cpu_us)} (2 cores: 100 us/sample = 20,000/s)")
+    rates = sorted(r[0] for r in runs)
+    print(f"sim_node -> recorder + fatigue_node: median {rates[len(rates) // 2]:,.0f} stress samples/s "
+          f"(min {rates[0]:,.0f}, max {rates[-1]:,.0f}), lost {sum(r[1] for r in runs)} over {args.repeat} runs; "
+          f"target 20,000: x{rates[len(rates) // 2] / 20000:.2f}")
     rate, lost, cpu_us = bench_chain("sim_node", env_for(base + 1), work, n_samples=n, t_last_s=(n - 1) / 1000,
-                             extra={"cycles": args.cycles})
-    print(f"sim_node -> recorder + fatigue_node: {rate:,.0f} stress samples/s "
-          f"({rate * n_points:,.0f} point samples/s), lost {lost}; target 20,000: x{rate / 20000:.2f}")
-    print(f"  CPU per stress sample: {cpu_text(cpu_us)} (2 cores: 100 us/sample = 20,000/s)")
+                                     extra={"cycles": args.cycles, "batch_size": 50})
+    print(f"  the same with batch_size 50: {rate:,.0f} stress samples/s, lost {lost}; CPU per sample: {cpu_text(cpu_us)}")
 
     from flexrobot_sim.bag import write_run_mcap
 
     run = tiled_run(args.tile)
-    for batch in (50, 200):
+    for batch in (DEFAULT_BATCH, 200):
         path = work / f"tiled_{batch}.mcap"
         write_run_mcap(path, run, batch_size=batch)
         m = run.t_s.size

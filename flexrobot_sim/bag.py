@@ -11,6 +11,7 @@ version 9) and ``topic_type_hash`` (RIHS01 hash from the interface package's .js
 close; zstd-compressed chunks and full summary indexes (mcap's writer).
 """
 
+import functools
 import json
 import os
 import re
@@ -55,6 +56,7 @@ def _interface_file(type_name: str, suffix: str) -> Path:
     raise UserError(f"no {suffix} definition of {type_name!r} under {[str(r) for r in _share_roots()]}")
 
 
+@functools.lru_cache(maxsize=64)
 def message_definition(type_name: str) -> str:
     """The complete ros2msg definition of a type: its .msg, then every dependency, depth first in
     sorted order, each once, after the 80 '=' line and ``MSG: <name as written in the field>``."""
@@ -81,6 +83,7 @@ def message_definition(type_name: str) -> str:
     return full(type_name)
 
 
+@functools.lru_cache(maxsize=64)
 def type_hash(type_name: str) -> str:
     """RIHS01 type description hash of a type (rosidl's .json next to the .msg)."""
     doc = json.loads(_interface_file(type_name, ".json").read_text())

@@ -22,7 +22,7 @@ import numpy as np
 
 from flexrobot_fatigue import cdr, topics
 
-DEFAULT_BATCH = 50                                 # samples per message: 20 messages/s/topic at 1 kHz
+DEFAULT_BATCH = 100      # samples per message: 10 messages/s/topic at 1 kHz (the per-message cost is the larger one)
 
 RUN_INFO_TYPE = "std_msgs/msg/String"
 

@@ -135,8 +135,9 @@ def stresses(robot, loads) -> tuple[list[str], np.ndarray, np.ndarray, dict]:
     from the section loads (n, n_links, 6), and point -> material name."""
     names, sig, tau, mats = [], [], [], {}
     for lk, link in enumerate(robot.links):
+        c_sigma, c_tau = link.section.stress_matrices()      # (6, p): rows in LOAD_NAMES order, as L
         L = loads[:, lk, :]
-        s, t = link.section.stresses(*(L[:, i] for i in range(6)))
+        s, t = L @ c_sigma, L @ c_tau
         for p in link.section.point_names:
             name = f"{link.name}.root.{p}"
             names.append(name)

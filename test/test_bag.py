@@ -225,3 +225,33 @@ def test_decoder_rejects_irregular_and_truncated_points():
         cdr.decode_trajectory(irregular)
     with pytest.raises(ValueError):
         cdr.decode_trajectory(good[:-3])
+
+
+def test_recorder_loss_checks_count_exactly_what_is_dropped():
+    """The recorder's loss detection (TopicStats) on the encoded streams of a run: a dropped
+    stress batch is counted in samples, a dropped batch of another stamped stream in messages,
+    a complete stream reports nothing, and a restarted run (time going back) is no loss."""
+    from flexrobot_sim.nodes.recorder_node import TopicStats
+
+    res = analytic_result(n=1000)
+    msgs = streams.SimStreamEncoder.from_result(res, batch_size=100).encode(res, final=True)
+    by_topic = {t: [m.data for m in msgs if m.topic == t] for t in (topics.STRESS, topics.LINK_JOINTS)}
+    assert len(by_topic[topics.STRESS]) == 10
+
+    def run(topic, data, *, samples):
+        st = TopicStats(streams.published_topics()[topic], samples=samples)
+        warnings = [st.check_samples(cdr.decode_trajectory(d).t_ns) if samples else
+                    st.check_stamp(cdr.leading_stamp_ns(d)) for d in data]
+        return st.report(), [w for w in warnings if w]
+
+    whole, warnings = run(topics.STRESS, by_topic[topics.STRESS], samples=True)
+    assert (whole["sample_gaps"], whole["missing_samples"], warnings) == (0, 0, [])
+    stress = by_topic[topics.STRESS]
+    gap, warnings = run(topics.STRESS, stress[:3] + stress[4:], samples=True)
+    assert (gap["sample_gaps"], gap["missing_samples"]) == (1, 100)
+    assert warnings == ["100 sample(s) missing between t = 0.299000 s and 0.400000 s"]
+    joints = by_topic[topics.LINK_JOINTS]
+    lost, warnings = run(topics.LINK_JOINTS, joints[:5] + joints[7:], samples=False)
+    assert lost["lost_messages"] == 2 and len(warnings) == 1
+    restarted, warnings = run(topics.LINK_JOINTS, joints[:4] + joints, samples=False)
+    assert restarted["lost_messages"] == 0 and warnings == []

@@ -24,6 +24,7 @@ from test_ros_support import (
 )
 
 from flexrobot_fatigue import cdr, state_file, topics
+from flexrobot_sim import streams
 
 MINER = "elementary"
 
@@ -221,9 +222,12 @@ def test_launch_runs_the_graph_and_stops_when_the_sim_finishes(ros_env, tmp_path
         assert any(line.startswith(f"[{name}] ") for line in lines), name
     assert "sim_node finished (exit 0)" in done.stdout and "no loss detected" in done.stdout
     assert "real-time factor 1, " in done.stdout
-    assert decode_everything(out) > 500
+    n_messages = decode_everything(out)
     _, _, msgs, _ = mcap_messages(out)
     samples = sum(cdr.decode_trajectory(d).offsets_ns.size for _, d in msgs[topics.STRESS])
+    batches = -(-samples // streams.DEFAULT_BATCH)          # nodes.yaml keeps the default batch size
+    assert samples > 3000 and len(msgs[topics.STRESS]) == batches       # the whole 3.17 s cycle at 1 kHz
+    assert n_messages >= 10 * batches                       # per batch: 7 trajectories, 2 joint states, /clock
     state = state_file.load_state(tmp_path / "lifetime_state.json")      # nodes.yaml: relative to the cwd
     assert state["samples"] == samples                                   # the monitor saw every sample
 

@@ -152,14 +152,30 @@ class Every:
             self.job()
 
 
+def spin_for(executor, timeout_s: float) -> None:
+    """Run the callbacks that come within timeout_s. The EventsExecutor runs them all in one call
+    into its C++ loop (spin_until_future_complete on a fresh future that nobody completes), which
+    costs about 16 us less per message than one spin_once per callback; any other executor takes
+    at most one callback."""
+    from rclpy.task import Future
+
+    if type(executor).__name__ == "EventsExecutor":
+        executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
+    else:
+        executor.spin_once(timeout_sec=timeout_s)
+
+
 def spin_until(executor, done, *, timeout_s: float = 0.1, jobs=(), each=None) -> None:
-    """Spin until done(), calling each() (if given) after every spin and running the periodic
-    jobs between callbacks."""
+    """Spin until done(), running the periodic jobs in between. With each (called after every
+    callback) one callback per spin; without, the callbacks of up to timeout_s per spin (spin_for),
+    so done() is seen within timeout_s."""
     timeout_s = min([timeout_s] + [j.period_s for j in jobs])
     while not done():
-        executor.spin_once(timeout_sec=timeout_s)
         if each is not None:
+            executor.spin_once(timeout_sec=timeout_s)
             each()
+        else:
+            spin_for(executor, timeout_s)
         for job in jobs:
             job()
 

@@ -242,8 +242,8 @@ class FatigueNode:
         last = self.core.last_t_ns
         while self.cycle_ends and last is not None and last >= self.cycle_ends[0][0] - self.core.dt_ns // 2:
             end_ns, index = self.cycle_ends.pop(0)
-            self.publish()
-            self.log.info(f"task cycle {index} ended at t = {end_ns / 1e9:.3f} s: " + self._summary())
+            results = self.publish()
+            self.log.info(f"task cycle {index} ended at t = {end_ns / 1e9:.3f} s: " + self._summary(results))
 
     def _on_timer(self) -> None:
         self.input.check_timeout()
@@ -251,13 +251,14 @@ class FatigueNode:
             self.publish()
 
     # -- outputs -------------------------------------------------------------------------------
-    def _summary(self) -> str:
-        res = self.core.results()
+    def _summary(self, results=None) -> str:
+        res = self.core.results() if results is None else results
         return ", ".join(f"{p}: D = {r.damage:.4g}, life {r.lifetime_s / 3600:.4g} h" for p, r in res.items())
 
-    def publish(self) -> None:
+    def publish(self) -> dict:
+        """Publish the results of everything analysed so far; returns them ({} before any data)."""
         if not self.core.accs:
-            return
+            return {}
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         results = self.core.results()
@@ -280,6 +281,7 @@ class FatigueNode:
         self.pub_diag.publish(arr)
         self.dirty = False
         self.published += 1
+        return results
 
     def finish(self) -> None:
         if self.input.waiting:

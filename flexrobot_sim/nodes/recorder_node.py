@@ -7,8 +7,9 @@ that arrive later are not recorded, so a live stream cannot keep it open), write
 records (topics.META_RUN, META_POINTS from the latest RUN_INFO) and closes a valid indexed file.
 
 Loss it can detect is reported (log warnings, and a ``flexrobot.recorder`` metadata record):
-gaps in the sample times of the batched JointTrajectory streams, steps well above the regular
-one between the stamps of the other stamped streams, and DDS "message lost" events.
+gaps in the sample times of the stress stream (decoded: what the fatigue analysis reads), steps
+well above the regular one between the stamps of the other stamped streams (one message per
+batch, so a lost message shows as a double step), and DDS "message lost" events.
 
 Log time of each message: ``log_time: sim`` (default) = the sim time it carries (the stamp of
 its leading Header/Time; for unstamped types the latest sim time seen), as write_run_mcap does;
@@ -45,21 +46,63 @@ def is_stamped(type_name: str) -> bool:
 
 
 class TopicStats:
-    __slots__ = ("type_name", "stamped", "trajectory", "count", "last_seq", "lost_seq", "last_t_ns",
-                 "dt_ns", "gaps", "gap_samples", "dds_lost")
+    """Message count of one topic and the loss its stamps or sample times reveal (ROS-free)."""
 
-    def __init__(self, type_name: str):
+    __slots__ = ("type_name", "stamped", "samples", "count", "lost_seq", "last_t_ns", "dt_ns", "gaps",
+                 "gap_samples", "dds_lost")
+
+    def __init__(self, type_name: str, *, samples: bool = False):
         self.type_name = type_name
         self.stamped = is_stamped(type_name)
-        self.trajectory = type_name == "trajectory_msgs/msg/JointTrajectory"
+        self.samples = samples                 # check the sample times (a batched JointTrajectory)
         self.count = 0
-        self.last_seq = None
         self.lost_seq = 0
         self.last_t_ns = None
         self.dt_ns = 0
         self.gaps = 0
         self.gap_samples = 0
         self.dds_lost = 0
+
+    def check_stamp(self, stamp_ns: int) -> str | None:
+        """A regularly stamped stream (one message per batch): a step well above the regular one
+        means messages are missing; returns the warning, if any."""
+        warning = None
+        if self.last_t_ns is not None:
+            step = stamp_ns - self.last_t_ns
+            if step <= 0:
+                self.dt_ns = 0                     # a new run (or a second publisher): relearn
+            elif self.dt_ns and step > 1.5 * self.dt_ns:
+                lost = round(step / self.dt_ns) - 1
+                self.lost_seq += lost
+                warning = (f"about {lost} message(s) missing between t = {self.last_t_ns / 1e9:.6f} s "
+                           f"and {stamp_ns / 1e9:.6f} s")
+            elif not self.dt_ns:
+                self.dt_ns = step
+        self.last_t_ns = stamp_ns
+        return warning
+
+    def check_samples(self, t_ns) -> str | None:
+        """Sample times t_ns of the next batch: a gap well above the sample step since the last
+        batch means samples are missing; returns the warning, if any."""
+        if len(t_ns) == 0:
+            return None
+        warning = None
+        if len(t_ns) > 1:
+            self.dt_ns = int(t_ns[1] - t_ns[0])
+        if self.last_t_ns is not None and self.dt_ns > 0:
+            gap = int(t_ns[0] - self.last_t_ns)
+            if gap > 1.5 * self.dt_ns:
+                missing = round(gap / self.dt_ns) - 1
+                self.gaps += 1
+                self.gap_samples += missing
+                warning = (f"{missing} sample(s) missing between t = {self.last_t_ns / 1e9:.6f} s "
+                           f"and {t_ns[0] / 1e9:.6f} s")
+        self.last_t_ns = int(t_ns[-1])
+        return warning
+
+    def report(self) -> dict:
+        return {"messages": self.count, "lost_messages": self.lost_seq, "sample_gaps": self.gaps,
+                "missing_samples": self.gap_samples, "dds_lost": self.dds_lost}
 
 
 class RecorderNode:
@@ -115,7 +158,7 @@ class RecorderNode:
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         self._pending_topics.remove(topic)
-        self.stats[topic] = TopicStats(type_name)
+        self.stats[topic] = TopicStats(type_name, samples=topic == topics.STRESS)
         qos = common.run_info_reader_qos() if topic == topics.RUN_INFO else common.stream_qos()
         callback = functools.partial(self._on_message, topic)
         events = SubscriptionEventCallbacks(message_lost=functools.partial(self._on_lost, topic))
@@ -155,59 +198,25 @@ class RecorderNode:
             log_time = time.time_ns()
         self.bag.write(topic, data, log_time)
         st.count += 1
-        if st.trajectory:
-            self._check_samples(topic, st, data)
+        warning = None
+        if st.samples:
+            try:
+                warning = st.check_samples(cdr.decode_trajectory(data).t_ns)
+            except ValueError:
+                pass                               # not ours to judge: recorded as received
         elif stamp is not None and topic in topics.SIM_TOPICS:     # the regular per-batch streams
-            self._check_stamps(topic, st, stamp)
+            warning = st.check_stamp(stamp)
+        if warning:
+            self.log.warning(f"{topic}: {warning}")
         if topic == topics.RUN_INFO:
             try:
                 self.run_info = common.parse_run_info(cdr.decode_string(data))
             except ValueError as exc:
                 self.log.warning(f"ignoring run info: {exc}")
 
-    def _check_stamps(self, topic: str, st: TopicStats, stamp: int) -> None:
-        """Regularly stamped streams (one message per batch): a step well above the regular one
-        means messages are missing."""
-        if st.last_t_ns is not None:
-            step = stamp - st.last_t_ns
-            if step <= 0:
-                st.dt_ns = 0                       # a new run (or a second publisher): relearn
-            elif st.dt_ns and step > 1.5 * st.dt_ns:
-                lost = round(step / st.dt_ns) - 1
-                st.lost_seq += lost
-                self.log.warning(f"{topic}: about {lost} message(s) missing between t = {st.last_t_ns / 1e9:.6f} s "
-                                 f"and {stamp / 1e9:.6f} s")
-            elif not st.dt_ns:
-                st.dt_ns = step
-        st.last_t_ns = stamp
-
-    def _check_samples(self, topic: str, st: TopicStats, data: bytes) -> None:
-        try:
-            msg = cdr.decode_trajectory(data)
-        except ValueError:
-            return
-        t = msg.t_ns
-        if t.size == 0:
-            return
-        if t.size > 1:
-            st.dt_ns = int(t[1] - t[0])
-        if st.last_t_ns is not None and st.dt_ns > 0:
-            gap = int(t[0] - st.last_t_ns)
-            if gap > 1.5 * st.dt_ns:
-                missing = round(gap / st.dt_ns) - 1
-                st.gaps += 1
-                st.gap_samples += missing
-                self.log.warning(f"{topic}: {missing} sample(s) missing between t = {st.last_t_ns / 1e9:.6f} s "
-                                 f"and {t[0] / 1e9:.6f} s")
-            elif gap <= 0:
-                self.log.info(f"{topic}: sim time went back to {t[0] / 1e9:.6f} s (a new run)")
-        st.last_t_ns = int(t[-1])
-
     # -- closing -------------------------------------------------------------------------------
     def loss_report(self) -> dict:
-        return {t: {"messages": s.count, "lost_messages": s.lost_seq, "sample_gaps": s.gaps,
-                    "missing_samples": s.gap_samples, "dds_lost": s.dds_lost}
-                for t, s in self.stats.items()}
+        return {t: s.report() for t, s in self.stats.items()}
 
     def close(self) -> None:
         if self.run_info is not None:

@@ -18,6 +18,8 @@ from flexrobot_fatigue.nodes import common
 from flexrobot_sim import streams
 from flexrobot_sim.nodes.recorder_node import message_class
 
+SPIN_PERIOD_S = 0.05          # serve the node's own services (parameters) at least this often, wall s
+
 
 class SimNode:
     def __init__(self, node, executor, stop):
@@ -71,6 +73,7 @@ class SimNode:
         wall0 = t0 = None
         first = last_chunk = None
         batch: list = []
+        next_spin_s = 0.0
         for chunk in stream(robot, chunk_s=self.chunk_s, cycles=cycles, rate_hz=self.rate_hz):
             if enc is None:
                 enc = streams.SimStreamEncoder.from_result(chunk, batch_size=self.batch_size)
@@ -87,7 +90,9 @@ class SimNode:
                 if msg.topic == topics.CLOCK:       # a batch is complete: publish it at its sim time
                     self._send(batch, msg.log_time_ns / 1e9, wall0, t0)
                     batch = []
-            self.executor.spin_once(timeout_sec=0)
+            if time.monotonic() >= next_spin_s:         # (a spin costs ~0.1 ms: not every chunk)
+                self.executor.spin_once(timeout_sec=0)
+                next_spin_s = time.monotonic() + SPIN_PERIOD_S
             if self.stop.requested:
                 self.log.info(f"{self.stop.signal_name}: stopping the simulation")
                 break
