@@ -1,5 +1,6 @@
 """The CDR bytes flexrobot writes (cdr.py, for sim_node, write_run_mcap and the outputs) equal the
-bytes a raw DDS subscription receives from a typed rclpy publisher of the same message."""
+bytes a raw DDS subscription receives from a typed rclpy publisher of the same message (but for
+the alignment padding, which the typed serializer leaves uninitialised)."""
 
 import json
 import subprocess
@@ -7,6 +8,7 @@ import sys
 import textwrap
 
 import numpy as np
+from rosbags.typesys import Stores, get_typestore
 from test_ros_support import collect, ros_node, spin_until
 
 from flexrobot_fatigue import cdr
@@ -120,10 +122,17 @@ def test_encoders_equal_wire_bytes_of_typed_publisher(ros_env, tmp_path):
         finally:
             out, err = pub.communicate(timeout=60)
         assert pub.returncode == 0, err
+    # The typed publisher's serializer leaves its alignment padding uninitialised (bytes of earlier
+    # messages show up there), so the wire bytes are compared as rosbags re-serializes them
+    # (padding zeroed, every value and length kept; it leaves out the final padding to a multiple
+    # of 4, which the wire has), and their lengths directly.
+    store = get_typestore(Stores.ROS2_JAZZY)
     seen = {k: iter(v) for k, v in got.items()}
     for case, mine in zip(cases, expected, strict=True):
         wire = next(seen[case["kind"]])
-        assert wire == mine, (case, wire.hex(), mine.hex())
+        type_name = types[case["kind"]].__module__.split(".")[0] + "/msg/" + case["kind"]
+        canonical = bytes(store.serialize_cdr(store.deserialize_cdr(bytes(wire), type_name), type_name))
+        assert len(wire) == len(mine) and canonical.ljust(len(wire), b"\0") == mine, (case, wire.hex(), mine.hex())
 
 
 def _decoded(data, *, cold: bool = False):
