@@ -308,6 +308,8 @@ def main():
     print(f"sim_node -> recorder + fatigue_node: median {rates[len(rates) // 2]:,.0f} stress samples/s "
           f"(min {rates[0]:,.0f}, max {rates[-1]:,.0f}), lost {sum(r[1] for r in runs)} over {args.repeat} runs; "
           f"target 20,000: x{rates[len(rates) // 2] / 20000:.2f}")
+    print(f"  effective parallel cores after these runs: {bench_core_capacity():.2f} of 2 (the chain needs "
+          f"~1.3 cores at 20,000/s)")
     rate, lost, cpu_us = bench_chain("sim_node", env_for(base + 1), work, n_samples=n, t_last_s=(n - 1) / 1000,
                                      extra={"cycles": args.cycles, "batch_size": 50})
     print(f"  the same with batch_size 50: {rate:,.0f} stress samples/s, lost {lost}; CPU per sample: {cpu_text(cpu_us)}")
