@@ -19,7 +19,7 @@ from test_ros_support import (
     nodes_stopped,
     ros_node,
     sim_wait,
-    spin_for,
+    spin_seconds,
     spin_until,
 )
 
@@ -98,7 +98,7 @@ def test_malformed_stress_messages_are_rejected_damage_untouched(ros_env, tmp_pa
                 assert p.stop() == 0, p.log
             spin_until(ex, lambda: life_out and cdr.decode_trajectory(life_out[-1]).positions[0, 2] > 0.5, 30,
                        "the lifetime output of both good messages")
-            spin_for(ex, 0.5)                  # the nodes are gone: whatever they sent has arrived
+            spin_seconds(ex, 0.5)              # the nodes are gone: whatever they sent has arrived
     for p in (fat, mon):
         assert p.log.count("rejected stress message") == 3, p.log
     assert "non-finite" in fat.log and "values for 4 channels" in fat.log and "unknown stress channel" in fat.log

@@ -120,7 +120,8 @@ def spin_until(ex, cond, timeout: float, what: str = "condition") -> None:
         ex.spin_once(timeout_sec=0.05)
 
 
-def spin_for(ex, seconds: float) -> None:
+def spin_seconds(ex, seconds: float) -> None:
+    """Run callbacks (one spin_once at a time) for this long."""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
