@@ -34,6 +34,7 @@ sys.path.insert(0, str(REPO))
 
 from flexrobot_fatigue import cdr, topics  # noqa: E402
 from flexrobot_fatigue.nodes.common import stream_qos  # noqa: E402
+from flexrobot_sim.nodes.sim_node import CHUNK_S  # noqa: E402
 from flexrobot_sim.streams import DEFAULT_BATCH  # noqa: E402
 
 MODULES = {
@@ -161,9 +162,9 @@ def bench_library_rtf(cycles):
     from flexrobot_sim.simulate import stream
 
     robot = load_robot()
-    list(stream(robot, chunk_s=0.1, cycles=1))             # compile / warm caches
+    list(stream(robot, chunk_s=CHUNK_S, cycles=1))         # compile / warm caches
     t0 = time.perf_counter()
-    n = sum(c.t_s.size for c in stream(robot, chunk_s=0.1, cycles=cycles))
+    n = sum(c.t_s.size for c in stream(robot, chunk_s=CHUNK_S, cycles=cycles))   # the node's chunks
     wall = time.perf_counter() - t0
     return (n - 1) / 1000.0 / wall
 

@@ -9,7 +9,7 @@ sim_node:
     real_time_factor: 1.0        # sim s per wall s; 0 = as fast as the subscribers take the data
     cycles: 1                    # task cycles; 0 = loop forever
     batch_size: 100              # samples per JointTrajectory message
-    chunk_s: 0.1                 # simulated time per integration chunk, s
+    chunk_s: 1.0                 # simulated time per integration chunk, s
     wait_for_subscribers: [""]   # "<topic>=<count>": start when matched; [""] = start at once
     wait_timeout_s: 30.0         # then start anyway (with a warning)
     ack_timeout_s: 30.0          # at the end, wait for the subscribers' acknowledgements

@@ -92,11 +92,12 @@ def test_recording_reads_back_with_both_readers_without_loss(live_run):
 def test_recording_equals_write_run_mcap(live_run, tmp_path):
     """sim_node + recorder_node and write_run_mcap: same topics, types, QoS metadata and bytes."""
     from flexrobot_sim.bag import write_run_mcap
+    from flexrobot_sim.nodes.sim_node import CHUNK_S
     from flexrobot_sim.robot import load_robot
     from flexrobot_sim.simulate import simulate, stream
 
     robot = load_robot()
-    chunks = list(stream(robot, chunk_s=0.1, cycles=1, rate_hz=1000.0))       # sim_node's defaults
+    chunks = list(stream(robot, chunk_s=CHUNK_S, cycles=1, rate_hz=1000.0))   # sim_node's defaults
     offline_path = tmp_path / "offline.mcap"
     write_run_mcap(offline_path, concat_results(chunks))
     _, s_live, live, m_live = mcap_messages(live_run["mcap"])

@@ -19,6 +19,12 @@ from flexrobot_sim import streams
 from flexrobot_sim.nodes.recorder_node import message_class
 
 SPIN_PERIOD_S = 0.05          # serve the node's own services (parameters) at least this often, wall s
+# Simulated time per integration chunk. Long chunks keep the integrator and the DDS publishing
+# apart (each runs hot in cache instead of interleaving): measured 22,300-26,800 samples/s end to
+# end with 1 s against 15,600-23,400 with 0.1 s. At real time a chunk's first batch goes out late
+# by the chunk's compute time (~30 ms).
+CHUNK_S = 1.0
+WAIT_SLICE_S = 0.1            # wait at most this long at a time, so that a stop is seen
 
 
 class SimNode:
@@ -34,7 +40,7 @@ class SimNode:
         self.rtf = float(p(node, "real_time_factor", 1.0, "sim seconds per wall second; 0 = as fast as possible"))
         self.cycles = int(p(node, "cycles", 1, "task cycles to run; 0 = loop forever"))
         self.batch_size = int(p(node, "batch_size", streams.DEFAULT_BATCH, "samples per message"))
-        self.chunk_s = float(p(node, "chunk_s", 0.1, "simulated time per integration chunk, s"))
+        self.chunk_s = float(p(node, "chunk_s", CHUNK_S, "simulated time per integration chunk, s"))
         self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
         for name, value, ok in (("rate_hz", self.rate_hz, self.rate_hz > 0), ("real_time_factor", self.rtf, self.rtf >= 0),
                                 ("cycles", self.cycles, self.cycles >= 0), ("batch_size", self.batch_size, self.batch_size >= 1),
@@ -88,6 +94,8 @@ class SimNode:
             for msg in enc.encode(chunk):
                 batch.append(msg)
                 if msg.topic == topics.CLOCK:       # a batch is complete: publish it at its sim time
+                    if self.stop.requested:
+                        break
                     self._send(batch, msg.log_time_ns / 1e9, wall0, t0)
                     batch = []
             if time.monotonic() >= next_spin_s:         # (a spin costs ~0.1 ms: not every chunk)
@@ -113,10 +121,13 @@ class SimNode:
                       f"{enc.samples_out} samples, {self.published} messages")
 
     def _send(self, batch, t_end_s, wall0, t0) -> None:
+        """Publish a batch when the wall clock reaches its sim time (rtf > 0); not after a stop."""
         if self.rtf > 0:
-            delay = wall0 + (t_end_s - t0) / self.rtf - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            due = wall0 + (t_end_s - t0) / self.rtf
+            while not self.stop.requested and (delay := due - time.monotonic()) > 0:
+                self.executor.spin_once(timeout_sec=min(delay, WAIT_SLICE_S))     # (serves the services)
+        if self.stop.requested:
+            return
         for msg in batch:
             self._publish(msg)
 
