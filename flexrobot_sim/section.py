@@ -175,6 +175,11 @@ class Section:
         """
         loads = np.stack(np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (N, Qy, Qz, Mx, My, Mz))),
                          axis=-1)
+        return self.stresses_of_loads(loads, transverse_shear=transverse_shear)
+
+    def stresses_of_loads(self, loads, *, transverse_shear: bool = True):
+        """stresses() for loads (..., 6) whose columns are LOAD_NAMES (N, Qy, Qz, Mx, My, Mz):
+        (sigma_pa, tau_pa), each (..., n_points)."""
         c_sigma, c_tau = self.stress_matrices(transverse_shear=transverse_shear)
         return loads @ c_sigma, loads @ c_tau
 

@@ -135,9 +135,7 @@ def stresses(robot, loads) -> tuple[list[str], np.ndarray, np.ndarray, dict]:
     from the section loads (n, n_links, 6), and point -> material name."""
     names, sig, tau, mats = [], [], [], {}
     for lk, link in enumerate(robot.links):
-        c_sigma, c_tau = link.section.stress_matrices()      # (6, p): rows in LOAD_NAMES order, as L
-        L = loads[:, lk, :]
-        s, t = L @ c_sigma, L @ c_tau
+        s, t = link.section.stresses_of_loads(loads[:, lk, :])
         for p in link.section.point_names:
             name = f"{link.name}.root.{p}"
             names.append(name)

@@ -152,6 +152,11 @@ class Every:
             self.job()
 
 
+def is_events_executor(executor) -> bool:
+    """rclpy's EventsExecutor (a C++ class under a factory function, so not isinstance-testable)."""
+    return type(executor).__name__ == "EventsExecutor"
+
+
 def spin_for(executor, timeout_s: float) -> None:
     """Run the callbacks that come within timeout_s. The EventsExecutor runs them all in one call
     into its C++ loop (spin_until_future_complete on a fresh future that nobody completes), which
@@ -159,7 +164,7 @@ def spin_for(executor, timeout_s: float) -> None:
     at most one callback."""
     from rclpy.task import Future
 
-    if type(executor).__name__ == "EventsExecutor":
+    if is_events_executor(executor):
         executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
     else:
         executor.spin_once(timeout_sec=timeout_s)
@@ -225,7 +230,7 @@ class StopMarker:
         self._pub.publish(self._msg)
         while not self.fired and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        if type(executor).__name__ != "EventsExecutor":
+        if not is_events_executor(executor):
             drain(executor, counter, quiet_s=0.3, max_s=3.0)
 
 

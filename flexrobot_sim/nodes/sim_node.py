@@ -94,8 +94,6 @@ class SimNode:
             for msg in enc.encode(chunk):
                 batch.append(msg)
                 if msg.topic == topics.CLOCK:       # a batch is complete: publish it at its sim time
-                    if self.stop.requested:
-                        break
                     self._send(batch, msg.log_time_ns / 1e9, wall0, t0)
                     batch = []
             if time.monotonic() >= next_spin_s:         # (a spin costs ~0.1 ms: not every chunk)
