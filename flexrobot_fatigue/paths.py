@@ -43,3 +43,17 @@ def config_file(name: str) -> Path:
     if share is not None and (share / "config" / name).exists():
         return share / "config" / name
     return source
+
+
+def user_data_dir() -> Path:
+    """Where node outputs go when no path is given: $FLEXROBOT_DATA_DIR, else
+    $XDG_DATA_HOME/flexrobot, else ~/.local/share/flexrobot (XDG Base Directory spec); created
+    on first use. Never the current directory, so a launch cannot litter or silently reuse it."""
+    env = os.environ.get("FLEXROBOT_DATA_DIR")
+    if env:
+        base = Path(env)
+    else:
+        xdg = os.environ.get("XDG_DATA_HOME")
+        base = (Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".local" / "share") / PACKAGE
+    base.mkdir(parents=True, exist_ok=True)
+    return base

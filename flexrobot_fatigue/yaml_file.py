@@ -5,22 +5,14 @@ from pathlib import Path
 import yaml
 
 from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.user_file import read_user_text
 
 
 def read_yaml(path, what: str):
     """The parsed content of the YAML file at `path`; a missing, unreadable or malformed file is
     one UserError naming it as '<what> file' (e.g. what='robot')."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError(f"{what} file {str(p)!r} not found") from None
-    except IsADirectoryError:
-        raise UserError(f"{what} file {str(p)!r} is a directory") from None
-    except OSError as exc:
-        raise UserError(f"cannot read {what} file {str(p)!r}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{what} file {str(p)!r} is not UTF-8 text") from None
+    text = read_user_text(p, what)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
