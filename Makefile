@@ -19,7 +19,10 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml $(wildcard config/*.ya
 	@# PEP 660 editable wheels leave data_files out: put the ament marker, package.xml and config in share/.
 	$(BIN)/python setup.py -q install_data --install-dir $(VENV) --force
 	@rm -rf build
+	@# compile every numba kernel path now (into numba's cache), so no later command compiles by surprise
+	$(BIN)/python -m flexrobot_sim.kernels
 	@touch $(STAMP)
+	@echo "flexrobot is set up in $(BIN), which is not on PATH: 'source $(BIN)/activate', or run $(BIN)/flexrobot"
 
 lint: setup
 	$(BIN)/ruff check .

@@ -5,6 +5,7 @@ from glob import glob
 from pathlib import Path
 
 from setuptools import find_packages, setup
+from setuptools.dist import Distribution
 
 PACKAGE = "flexrobot"
 HERE = Path(__file__).parent
@@ -18,8 +19,22 @@ NODES = {
     "lifetime_monitor": "flexrobot_fatigue.nodes.lifetime_monitor:main",
 }
 
+_InstallDataBase = Distribution().get_command_class("install_data")
+
+
+class InstallData(_InstallDataBase):
+    """`setup.py install_data --install-dir DIR` (the Makefile puts share/ into the venv with it)
+    without creating the deprecated `install` command only to inherit options DIR already gives;
+    run as part of an install (colcon), it takes them from `install` as before."""
+
+    def finalize_options(self) -> None:
+        if self.install_dir is None:
+            super().finalize_options()
+
+
 setup(
     name=PACKAGE,
+    cmdclass={"install_data": InstallData},
     version=VERSION,
     description="Elastic-link robot design from representative load cases, with fatigue lifetime",
     packages=find_packages(include=["flexrobot_sim", "flexrobot_sim.*", "flexrobot_fatigue", "flexrobot_fatigue.*"]),
@@ -34,7 +49,6 @@ setup(
     maintainer="flexrobot developers",
     maintainer_email="dev@flexrobot.invalid",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": ["flexrobot = flexrobot_sim.cli:main"]
         + [f"{exe} = {target}" for exe, target in NODES.items()],

@@ -9,6 +9,7 @@ half cycles on a copy and leaves the state untouched. Memory is O(planes x resid
 
 The compiled kernel fuses eq. 7 (tau_phi = a sigma + b tau), reversal detection, three-point
 counting, Tresca, Haigh, Woehler and Miner per plane, so no (planes x samples) array is formed.
+_periodic_planes is the same counting for one period closed on itself (periodic.py).
 """
 
 import numpy as np
@@ -183,6 +184,58 @@ def _finish(stacks, ranges, nstack, pending, direction, damage, cycles, util, si
     return D_out, C_out, U_out
 
 
+@njit(cache=True, error_model="numpy")
+def _periodic_planes(sigma, tau, a, b, sigma_W, M, R_m, k, N_D, haigh, miner):
+    """Per plane (D, C, U) of the period sigma, tau closed on itself: tau_phi = a sigma + b tau is
+    counted from its global maximum round to that maximum again (ASTM E1049-85 repeated block)."""
+    floor = lowest_endurance_amplitude(sigma_W, M, haigh)
+    n = sigma.shape[0]
+    P = a.shape[0]
+    D_out = np.zeros(P)
+    C_out = np.zeros(P)
+    U_out = np.zeros(P)
+    st = np.empty(n + 2)
+    rg = np.empty(n + 2)
+    for p in range(P):
+        ap = a[p]
+        bp = b[p]
+        kmax = 0
+        xmax = ap * sigma[0] + bp * tau[0]
+        for j in range(1, n):
+            x = ap * sigma[j] + bp * tau[j]
+            if x > xmax:
+                xmax = x
+                kmax = j
+        D = 0.0
+        C = 0.0
+        U = 0.0
+        ns, D, C, U = _push(st, rg, 0, xmax, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+        prev = xmax
+        d = 0
+        for m in range(1, n + 1):        # round the period back to its maximum
+            j = (kmax + m) % n
+            x = ap * sigma[j] + bp * tau[j]
+            if x == prev:
+                continue                 # a plateau is one point
+            s = 1 if x > prev else -1
+            if d != 0 and s != d:        # the run turned: prev was a reversal
+                ns, D, C, U = _push(st, rg, ns, prev, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+            d = s
+            prev = x
+        if d != 0:
+            ns, D, C, U = _push(st, rg, ns, prev, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+            for j in range(ns - 1):
+                # what is left is the second half of the largest cycle (its first half was counted)
+                dd, u = _cycle(st[j], st[j + 1], sigma_W, M, R_m, k, N_D, haigh, miner)
+                D += 0.5 * dd
+                C += 0.5
+                U = max(U, u)
+        D_out[p] = D
+        C_out[p] = C
+        U_out[p] = U
+    return D_out, C_out, U_out
+
+
 def _series(values, what: str) -> np.ndarray:
     a = np.asarray(values, dtype=np.float64)
     if a.ndim != 1:
@@ -200,9 +253,11 @@ def check_times(t_s: np.ndarray, t_last_s: float | None) -> None:
         bad = t_s[1:] <= t_s[:-1]
         if bad.any():
             i = int(np.argmax(bad)) + 1
-            raise UserError(f"time is not increasing at sample {i} (t = {t_s[i]!r} after {t_s[i - 1]!r})")
+            raise UserError(f"time is not increasing at sample {i} (t = {float(t_s[i])!r} s after "
+                            f"{float(t_s[i - 1])!r} s)")
     if t_last_s is not None and not t_s[0] > t_last_s:
-        raise UserError(f"chunk starts at t = {t_s[0]!r}, not after the previous sample t = {t_last_s!r}")
+        raise UserError(f"chunk starts at t = {float(t_s[0])!r} s, not after the previous sample "
+                        f"t = {float(t_last_s)!r} s")
 
 
 def _hex(a) -> list[str]:
@@ -222,6 +277,9 @@ def load_kernels(material: Material) -> None:
     acc = DamageAccumulator(material, angles_deg=[0.0])
     acc.feed(np.array([0.0, 1e-3, 2e-3]), np.array([0.0, 1.0, 0.0]), np.zeros(3))
     acc.result()
+    from .periodic import analyse_period  # the fatigue node's estimate at each task-cycle end
+
+    analyse_period(np.array([0.0, 1.0, 0.0]), np.zeros(3), material, t_cycle_s=1.0, angles_deg=[0.0])
 
 
 class DamageAccumulator:

@@ -2,7 +2,10 @@
 
 INPUT is a CSV with the header t,sigma,tau (s, Pa, Pa) or an MCAP recorded by flexrobot (stress
 topic /flexrobot/stress). The material of a point is --material if given, else the one the MCAP's
-flexrobot.points metadata names for it, else S355. Heavy imports happen in run() so that
+flexrobot.points metadata names for it, else S355. An MCAP that marks its task cycles is analysed
+as the periodic steady state of its last cycle (--no-periodic: the whole history), a CSV as a
+history (--periodic: as one period); every point is also checked against R_e and R_m
+(series_analysis). Heavy imports happen in run() so that
 `flexrobot --help` stays quick.
 """
 
@@ -37,9 +40,15 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--miner", metavar="VARIANT", default="original",
                    help="Woehler line below the endurance amplitude: original (no damage, default), "
                    "elementary (slope k) or haibach (slope 2k-1)")
+    p.add_argument("--periodic", action=argparse.BooleanOptionalAction, default=None,
+                   help="count the last complete task cycle as the periodic steady state (damage per cycle, "
+                   "lifetime = t_cycle / D_cycle); default: on for an MCAP that marks its task cycles, off for "
+                   "a CSV (with --periodic a CSV is taken as exactly one period); --no-periodic counts the "
+                   "whole history once, the residue as half cycles")
     p.add_argument("--json", action="store_true",
-                   help='print {"points": [{"name", "damage", "critical_angle_deg", "t_task_s", '
-                   '"lifetime_h" (null when infinite), "cycles"}]}')
+                   help='print {"periodic", "t_cycle_s", "task_cycles", "transient_change", "warnings", '
+                   '"points": [{"name", "material", "damage", "critical_angle_deg", "t_task_s", '
+                   '"lifetime_h" (null when infinite), "cycles", "sigma_v_max_pa", "static" (ok, yields, fails)}]}')
     p.add_argument("--allow-truncated", action="store_true",
                    help="analyse the intact part of a truncated MCAP instead of failing")
     p.set_defaults(func=run)
@@ -53,9 +62,12 @@ def load_series(path: str, *, allow_truncated: bool = False):
     from .csv_input import read_stress_csv
     from .errors import UserError
     from .replay import is_mcap, read_stress_series
+    from .user_file import MAX_RECORDING_BYTES, MAX_TABLE_BYTES, checked_regular_file
 
     p = Path(path)
     suffix = p.suffix.lower()
+    if p.exists():     # a device or FIFO would be read for ever: refuse it (a missing file: below)
+        checked_regular_file(p, "input", max_bytes=MAX_TABLE_BYTES if suffix == ".csv" else MAX_RECORDING_BYTES)
     if suffix == ".csv":
         return read_stress_csv(p)
     if suffix == ".mcap" or is_mcap(p):
@@ -66,55 +78,75 @@ def load_series(path: str, *, allow_truncated: bool = False):
 
 
 def analyse_series(series, *, materials_path=None, material=None, angles_deg=None, haigh="fkm",
-                   miner="original"):
-    """[(point name, material name, PointLifetime)] for every point of a StressSeries."""
+                   miner="original", periodic: bool = False):
+    """series_analysis.SeriesAnalysis of every point of a StressSeries (periodic: the last task
+    cycle as the steady state, else the whole history)."""
     from .errors import UserError
-    from .lifetime import analyse_point
     from .material import DEFAULT_MATERIAL, load_materials
+    from .series_analysis import analyse
 
     materials = load_materials(materials_path)
-    out = []
-    for j, point in enumerate(series.point_names):
+    chosen = {}
+    for point in series.point_names:
         name = material or series.point_materials.get(point) or DEFAULT_MATERIAL
         if name not in materials:
             where = "--material" if material else f"point {point!r}"
             raise UserError(f"unknown material {name!r} for {where} (known: {', '.join(sorted(materials))})")
-        res = analyse_point(series.t_s, series.sigma_pa[:, j], series.tau_pa[:, j], materials[name],
-                            name=point, angles_deg=angles_deg, haigh=haigh, miner=miner)
-        if not math.isfinite(res.damage):
-            raise UserError(f"point {point!r}: the mean stress on the {res.critical_angle_deg:g} deg plane "
-                            f"reaches R_m, so the {haigh} Haigh diagram allows no amplitude (static failure)")
-        out.append((point, name, res))
-    return out
+        chosen[point] = materials[name]
+    return analyse(series, chosen, periodic=periodic, angles_deg=angles_deg, haigh=haigh, miner=miner)
 
 
-def to_json(results) -> dict:
-    """The --json document: {"points": [...]}, lifetime_h null when infinite."""
-    return {"points": [{
-        "name": point,
-        "damage": float(r.damage),
-        "critical_angle_deg": float(r.critical_angle_deg),
-        "t_task_s": float(r.t_task_s),
-        "lifetime_h": None if math.isinf(r.lifetime_s) else float(r.lifetime_h),
-        "cycles": float(r.cycles),
-    } for point, _, r in results]}
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
 
 
-def print_table(results, title: str) -> None:
+def to_json(analysis) -> dict:
+    """The --json document (see --json's help), lifetime_h null when infinite; damage and
+    sigma_v_max_pa null when they overflow (stresses near the float limit, a static failure)."""
+    return {
+        "periodic": analysis.periodic,
+        "t_cycle_s": analysis.t_cycle_s,
+        "task_cycles": analysis.task_cycles,
+        "transient_change": analysis.transient_change,
+        "warnings": analysis.warnings(),
+        "points": [{
+            "name": pr.point,
+            "material": pr.material,
+            "damage": _finite(r.damage),
+            "critical_angle_deg": float(r.critical_angle_deg),
+            "t_task_s": float(r.t_task_s),
+            "lifetime_h": None if math.isinf(r.lifetime_s) else float(r.lifetime_h),
+            "cycles": float(r.cycles),
+            "sigma_v_max_pa": _finite(pr.static.sigma_v_max_pa),
+            "static": pr.static.verdict,
+        } for pr in analysis.points for r in (pr.result,)]}
+
+
+def print_table(analysis, title: str) -> None:
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
+    from .command import stdout_closed
+    from .human import seconds_text
+
     table = Table(title=escape(title), title_justify="left")
-    for col, justify in (("point", "left"), ("material", "left"), ("damage D", "right"),
-                         ("critical angle [deg]", "right"), ("cycles", "right"), ("t_task [s]", "right"),
-                         ("lifetime [h]", "right")):
+    for col, justify in (("point", "left"), ("material", "left"),
+                         ("damage D per cycle" if analysis.periodic else "damage D", "right"),
+                         ("critical angle [deg]", "right"), ("cycles", "right"),
+                         ("t_cycle [s]" if analysis.periodic else "t_task [s]", "right"),
+                         ("lifetime [h]", "right"), ("max von Mises [MPa]", "right")):
         table.add_column(escape(col), justify=justify, no_wrap=True)
-    for point, material, r in results:
+    for pr in analysis.points:
+        r = pr.result
         life = "infinite" if math.isinf(r.lifetime_s) else f"{r.lifetime_h:.4g}"
-        table.add_row(escape(point), escape(material), f"{r.damage:.4g}", f"{r.critical_angle_deg:g}", f"{r.cycles:g}",
-                      f"{r.t_task_s:.6g}", life)
-    Console(width=None if sys.stdout.isatty() else 160).print(table)
+        if pr.static.verdict != "ok":
+            life += " (fails statically)" if pr.static.verdict == "fails" else " (yields)"
+        table.add_row(escape(pr.point), escape(pr.material), f"{r.damage:.4g}", f"{r.critical_angle_deg:g}",
+                      f"{r.cycles:g}", seconds_text(r.t_task_s), life, f"{pr.static.sigma_v_max_pa * 1e-6:.4g}")
+    console = Console(width=None if sys.stdout.isatty() else 160)
+    console.on_broken_pipe = stdout_closed      # `| head`: exit 141 like every command, not rich's exit 1
+    console.print(table)
 
 
 def run(args) -> int:
@@ -130,28 +162,37 @@ def run(args) -> int:
     if series.truncated:
         print(f"flexrobot: warning: {args.input} is truncated; analysed the intact part: "
               f"{series.messages_read} stress messages, {series.duration_s:.3f} s", file=sys.stderr)
-    results = analyse_series(series, materials_path=args.materials, material=args.material, angles_deg=angles,
-                             haigh=args.haigh, miner=args.miner)
-    if args.json:
-        print(json.dumps(to_json(results), allow_nan=False))
+    # the default: periodic when the run marks a complete task cycle (a CSV never does)
+    if args.periodic is None:
+        from .periodic import cycle_windows
+
+        periodic = series.cycle_end_s is not None and bool(cycle_windows(series.t_s, series.cycle_end_s))
     else:
-        print_table(results, f"Fatigue lifetime of {args.input}\nHaigh {args.haigh}, Miner {args.miner}, "
-                             f"{angles.size} cutting planes {angles[0]:g}..{angles[-1]:g} deg")
+        periodic = args.periodic
+    analysis = analyse_series(series, materials_path=args.materials, material=args.material, angles_deg=angles,
+                              haigh=args.haigh, miner=args.miner, periodic=periodic)
+    for line in analysis.warnings():
+        print(f"flexrobot: warning: {line}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(to_json(analysis), allow_nan=False))
+    else:
+        from .human import seconds_text
+
+        how = (f"periodic steady state of the last task cycle (t_cycle {seconds_text(analysis.t_cycle_s)} s)" if periodic
+               else "whole history, residue as half cycles")
+        print_table(analysis, f"Fatigue lifetime of {args.input}: {how}\nHaigh {args.haigh}, Miner {args.miner}, "
+                              f"{angles.size} cutting planes {angles[0]:g}..{angles[-1]:g} deg")
     return 0
 
 
 def main(argv=None) -> int:
     """Standalone entry (`python -m flexrobot_fatigue.cli fatigue INPUT ...`), same contract as flexrobot."""
-    from .errors import UserError
+    from .command import run_command
 
     parser = argparse.ArgumentParser(prog="flexrobot")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except UserError as exc:
-        print(f"flexrobot: error: {exc}", file=sys.stderr)
-        return 2
+    return run_command(args.func, args)
 
 
 if __name__ == "__main__":

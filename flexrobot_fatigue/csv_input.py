@@ -1,7 +1,8 @@
 """Read a stress series from CSV: header exactly `t,sigma,tau` (s, Pa, Pa), one sample per line.
 
 Every problem is a one-line UserError naming the file and the line: missing or unknown columns,
-non-numeric cells, NaN or inf, time not strictly increasing, no data.
+non-numeric cells, NaN or inf, time not strictly increasing, no data, fewer than MIN_ROWS samples.
+The file is read through user_file.read_user_text, so a device, a FIFO or a runaway file is refused.
 """
 
 import csv
@@ -12,8 +13,10 @@ import numpy as np
 
 from .errors import UserError
 from .replay import StressSeries
+from .user_file import MAX_TABLE_BYTES, read_user_text
 
 COLUMNS = ("t", "sigma", "tau")
+MIN_ROWS = 3        # a start, a reversal and an end: fewer samples hold no stress cycle
 
 
 def _scan_for_error(path: Path, lines: list[str], order: list[int]) -> None:
@@ -41,14 +44,7 @@ def _scan_for_error(path: Path, lines: list[str], order: list[int]) -> None:
 def read_stress_csv(path, point_name: str | None = None) -> StressSeries:
     """One point's (t, sigma, tau) from a CSV file; the point is named after the file stem."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise UserError(f"input file {str(p)!r} not found") from None
-    except IsADirectoryError:
-        raise UserError(f"input {str(p)!r} is a directory, not a CSV file") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{p} is not a text (UTF-8) CSV file") from None
+    text = read_user_text(p, "CSV", max_bytes=MAX_TABLE_BYTES, encoding="utf-8-sig")
     lines = text.splitlines(keepends=True)
     if not lines or not text.strip():
         raise UserError(f"{p} is empty (expected the header t,sigma,tau and data lines)")
@@ -75,6 +71,9 @@ def read_stress_csv(path, point_name: str | None = None) -> StressSeries:
     if not np.all(np.isfinite(data)) or np.any(np.diff(data[:, 0]) <= 0):
         _scan_for_error(p, lines, order)
         raise UserError(f"{p}: values must be finite and time strictly increasing")
+    if data.shape[0] < MIN_ROWS:
+        raise UserError(f"{p} has {data.shape[0]} data line(s): a stress history needs at least {MIN_ROWS} "
+                        f"samples (a start, a reversal and an end) to hold a cycle")
     name = point_name if point_name is not None else p.stem
     return StressSeries(point_names=[name], t_s=np.ascontiguousarray(data[:, 0]),
                         sigma_pa=np.ascontiguousarray(data[:, 1:2]), tau_pa=np.ascontiguousarray(data[:, 2:3]),

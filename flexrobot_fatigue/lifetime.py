@@ -4,7 +4,9 @@ For every cutting angle phi: tau_phi(t) (eq. 7) -> rainflow cycles (ASTM E1049-8
 cycles) -> Tresca sigma_m = 2 tau_m, sigma_a = 2 tau_a -> Haigh sigma_D,a*(sigma_m) -> synthetic
 Woehler N(sigma_a) -> D(phi) = sum n_i/N_i (Palmgren-Miner, eq. 6/8). Then D_max = max_phi D(phi),
 the critical angle is its argmax and t_life = t_task / D_max (eq. 5), infinite when D_max = 0,
-with t_task the time span of the series (last t - first t).
+with t_task the time span of the series (last t - first t). That is the count of a history; the
+steady state of a periodic load case (its cycle repeated forever, no residue) is periodic.py's
+analyse_period, t_life = t_cycle / D_cycle.
 """
 
 import math

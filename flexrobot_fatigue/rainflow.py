@@ -15,6 +15,9 @@ display only.
 
 Edge cases: fewer than two distinct values (empty, one sample, constant) give no cycles; a
 monotonic series (or two different samples) gives one half cycle of its full range.
+
+A periodic history (one period repeated forever) leaves no residue: periodic.py counts the period
+rotated to start at its maximum and closed by it, the standard's treatment of a repeated block.
 """
 
 from dataclasses import dataclass

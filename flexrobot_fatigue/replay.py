@@ -3,9 +3,10 @@
 The stress stream is topics.STRESS, a trajectory_msgs/msg/JointTrajectory per batch:
 joint_names are "<point>.sigma" / "<point>.tau", positions are the stresses in Pa, and a sample's
 time is header.stamp + points[i].time_from_start (integer ns, exact). The metadata record
-topics.META_POINTS maps point -> material name. Records are read in file order with CRC checks,
-so a truncated (or damaged) file yields what is intact before the break; by default that is an
-error, with allow_truncated the intact part is returned and marked.
+topics.META_POINTS maps point -> material name (or, in a file cut short before its metadata, the
+run description on topics.RUN_INFO). The records come from mcap_reader.read_mcap, the project's
+one CRC-checked reader: a damaged file is an error, a truncated one too unless allow_truncated,
+then the intact part is returned and marked.
 """
 
 import struct
@@ -16,9 +17,9 @@ import numpy as np
 
 from . import topics
 from .errors import UserError
+from .mcap_reader import MAGIC as _MCAP_MAGIC
 
 STRESS_TYPE = "trajectory_msgs/msg/JointTrajectory"
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 @dataclass
@@ -31,6 +32,7 @@ class StressSeries:
     messages_read: int = 0
     truncated: bool = False
     source: str = ""
+    cycle_end_s: np.ndarray | None = None   # task-cycle ends [s] (topics.TASK_CYCLE); None: not marked
 
     @property
     def duration_s(self) -> float:
@@ -46,39 +48,6 @@ def is_mcap(path) -> bool:
         return False
 
 
-def _scan(path: Path):
-    """Walk the records; returns (channels, schemas, stress messages, metadata, intact)."""
-    from mcap.exceptions import InvalidMagic
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-
-    schemas, channels, messages, metadata = {}, {}, [], {}
-    footer = complete = False
-    with open(path, "rb") as f:
-        reader = StreamReader(f, validate_crcs=True)
-        try:
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message):
-                    ch = channels.get(record.channel_id)
-                    if ch is not None and ch.topic == topics.STRESS:
-                        messages.append(record)
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    footer = True
-            complete = footer   # the closing magic was read too
-        except InvalidMagic:
-            if not footer and not channels and not schemas:
-                raise UserError(f"{path} is not an MCAP file (bad magic)") from None
-        except Exception:  # any read error past the header: the file breaks off (or is damaged) here
-            pass
-    return schemas, channels, messages, metadata, complete
-
-
 def read_stress_series(path, *, allow_truncated: bool = False) -> StressSeries:
     """The stress series of every critical point in the MCAP at path (see the module docstring).
 
@@ -87,15 +56,17 @@ def read_stress_series(path, *, allow_truncated: bool = False) -> StressSeries:
     messages, inconsistent channels, non-finite stresses, time not increasing, and a truncated
     file unless allow_truncated (then .truncated is set and .messages_read says how much was read).
     """
+    from .mcap_reader import read_mcap
+
     p = Path(path)
     if not p.exists():
         raise UserError(f"input file {str(p)!r} not found")
     if p.is_dir():
         raise UserError(f"input {str(p)!r} is a directory, not an MCAP file")
-    if p.stat().st_size == 0:
-        raise UserError(f"{p} is empty")
-    schemas, channels, messages, metadata, complete = _scan(p)
-    truncated = not complete
+    records = read_mcap(p, {topics.STRESS, topics.TASK_CYCLE}, allow_truncated=allow_truncated, what=topics.STRESS,
+                        hint="pass --allow-truncated to analyse them")
+    schemas, channels, truncated = records.schemas, records.channels, records.truncated
+    messages = records.of_topic(topics.STRESS)
     stress_channels = [c for c in channels.values() if c.topic == topics.STRESS]
     if not stress_channels:
         broken = " (and the file is truncated)" if truncated else ""
@@ -113,12 +84,27 @@ def read_stress_series(path, *, allow_truncated: bool = False) -> StressSeries:
         raise UserError(f"{p}: topic {topics.STRESS} has no messages"
                         + (" (the file is truncated)" if truncated else ""))
     series = _decode(p, messages, schemas, channels)
-    series.point_materials = dict(metadata.get(topics.META_POINTS, {}))
+    run, _source = records.run_records()            # (the run info's copy when a cut file lacks metadata)
+    series.point_materials = dict(run[topics.META_POINTS])
     series.truncated = truncated
-    if truncated and not allow_truncated:
-        raise UserError(f"{p} is truncated (or damaged): {series.messages_read} stress messages "
-                        f"({series.duration_s:.3f} s) are intact; pass --allow-truncated to analyse them")
+    series.cycle_end_s = task_cycle_ends(records.of_topic(topics.TASK_CYCLE), p)
     return series
+
+
+def task_cycle_ends(messages, path) -> np.ndarray | None:
+    """Sorted cycle end times [s] of the topics.TASK_CYCLE messages (std_msgs/Header, stamp = the
+    end of the cycle); None when the run marks no task cycle."""
+    from . import cdr
+
+    if not messages:
+        return None
+    ends = []
+    for k, message in enumerate(messages):
+        try:
+            ends.append(cdr.decode_header(message.data)[0])
+        except (ValueError, struct.error, UnicodeDecodeError, IndexError):
+            raise UserError(f"{path}: task-cycle message {k} cannot be decoded as std_msgs/msg/Header") from None
+    return np.unique(np.array(ends, dtype=np.int64)) * 1e-9
 
 
 def _decode_one(k, message, decode, path):

@@ -51,15 +51,31 @@ def save_state(path, state: dict) -> None:
         os.close(dfd)
 
 
-def load_state(path) -> dict | None:
-    """The saved state, or None when there is none yet; UserError when the file is damaged."""
+def check_writable(path) -> None:
+    """At start, before any work: save_state will be able to write next to path (the directory
+    exists or can be made, and a file can be created in it); UserError naming the path
+    otherwise, so a read-only location fails at once instead of at the first save."""
     p = Path(path)
     try:
-        text = p.read_text()
-    except FileNotFoundError:
-        return None
+        p.parent.mkdir(parents=True, exist_ok=True)
+        probe = p.with_name(f".{p.name}.probe.{os.getpid()}")
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        os.close(fd)
+        os.unlink(probe)
     except OSError as exc:
-        raise UserError(f"cannot read state file {str(p)!r}: {exc.strerror}") from None
+        raise UserError(f"state file {str(p)!r} cannot be written ({exc.strerror}: "
+                        f"{exc.filename or p.parent})") from None
+
+
+def load_state(path) -> dict | None:
+    """The saved state, or None when there is none yet; UserError when the file is damaged or
+    is no file to read (user_file.read_user_text: a regular file of bounded size, UTF-8)."""
+    from .user_file import read_user_text
+
+    p = Path(path)
+    if not os.path.lexists(p):
+        return None
+    text = read_user_text(p, "state")
     try:
         doc = json.loads(text)
         state = doc["state"]

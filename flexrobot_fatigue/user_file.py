@@ -13,6 +13,7 @@ from .errors import UserError
 
 MAX_TEXT_BYTES = 8 << 20      # YAML/JSON/state files: a few MB is already far beyond any real one
 MAX_TABLE_BYTES = 1 << 30     # CSV stress histories may be long
+MAX_RECORDING_BYTES = 1 << 40  # MCAP runs are read chunk by chunk: only devices and FIFOs are refused
 
 
 def checked_regular_file(path, what: str, *, max_bytes: int = MAX_TEXT_BYTES) -> Path:

@@ -24,6 +24,7 @@ import zstandard
 from mcap.writer import CompressionType, Writer
 
 from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.output_file import atomic_output, final_name
 
 ROS_DISTRO = "jazzy"
 BAG_METADATA_VERSION = 9
@@ -255,8 +256,8 @@ class Ros2McapWriter:
                 for t, info in self._topics.items()],
             "compression_format": "",
             "compression_mode": "",
-            "relative_file_paths": [self.path.name],
-            "files": [{"path": self.path.name, "starting_time": {"nanoseconds_since_epoch": start},
+            "relative_file_paths": [final_name(self.path)],
+            "files": [{"path": final_name(self.path), "starting_time": {"nanoseconds_since_epoch": start},
                        "duration": {"nanoseconds": duration}, "message_count": self._count}],
             "custom_data": {},
             "ros_distro": ROS_DISTRO,
@@ -288,11 +289,13 @@ def write_run_mcap(path, result, *, batch_size: int | None = None) -> None:
     """Write a SimResult as the MCAP the sim node + recorder node produce: the topics of
     topics.SIM_TOPICS with the same types and message bytes (streams.py), log time = sim time
     of each message, and the run metadata records topics.META_RUN / topics.META_POINTS.
-    batch_size: samples per message (default streams.DEFAULT_BATCH, the sim node's default)."""
+    batch_size: samples per message (default streams.DEFAULT_BATCH, the sim node's default).
+    Written to .NAME.PID.part and renamed (output_file.atomic_output); a failing write is an
+    OutputError naming `path`, with nothing left under it."""
     from flexrobot_sim import streams
 
     enc = streams.SimStreamEncoder.from_result(result, batch_size=batch_size or streams.DEFAULT_BATCH)
-    with Ros2McapWriter(path) as bag:
+    with atomic_output(path) as tmp, Ros2McapWriter(tmp) as bag:     # a full disk leaves no torn run
         for topic, type_name in streams.published_topics().items():
             bag.add_topic(topic, type_name, streams.publisher_qos_dict(topic))
         for msg in enc.run_info_messages(result, final=False):

@@ -3,7 +3,8 @@
 Each subcommand module offers `register(subparsers)`, which adds its parser and sets
 `func=run`; heavy imports happen inside `run`, so `flexrobot --help` stays quick.
 A user mistake (UserError, or a file that cannot be opened) ends in one line on stderr
-and exit code 2, never a traceback.
+and exit code 2, a failing output write in one line and exit code 1, never a traceback
+(flexrobot_fatigue.command).
 """
 
 import argparse
@@ -11,9 +12,7 @@ import importlib
 import sys
 from importlib.metadata import PackageNotFoundError, version
 
-from flexrobot_fatigue.errors import UserError
-
-EXIT_USAGE = 2
+from flexrobot_fatigue.command import EXIT_USAGE, run_command
 
 # Modules holding the subcommands, in the order `--help` lists them.
 SUBCOMMAND_MODULES = (
@@ -51,26 +50,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def fail(message: str) -> int:
-    print(f"flexrobot: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
         return EXIT_USAGE if args.command is None else 0
+    _plain_numpy_scalars()
+    return run_command(args.func, args)
+
+
+def _plain_numpy_scalars() -> None:
+    """Messages show numpy scalars as 0.45, not np.float64(0.45) (NumPy 2 repr, NEP 51)."""
     try:
-        return int(args.func(args) or 0)
-    except UserError as exc:
-        return fail(str(exc))
-    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
-        return fail(f"cannot open {exc.filename!r}: {exc.strerror}" if exc.filename else str(exc))
-    except KeyboardInterrupt:
-        print("flexrobot: interrupted", file=sys.stderr)
-        return 130
+        import numpy as np
+    except ModuleNotFoundError:
+        return
+    np.set_printoptions(legacy="1.25")
 
 
 if __name__ == "__main__":

@@ -15,8 +15,22 @@ import sys
 import time
 
 from flexrobot_fatigue.errors import UserError
+from flexrobot_fatigue.human import seconds_text
 
 from .review.live import add_rerun_argument
+
+
+def _checked_output(args):
+    """The -o path once it is fit to write (ends in .mcap, is no input, its directory exists)."""
+    if not args.output:
+        return None
+    from flexrobot_fatigue.output_file import check_output
+    from flexrobot_fatigue.paths import config_file
+
+    from .robot import DEFAULT_ROBOT
+
+    robot_file = args.robot if args.robot is not None else config_file(DEFAULT_ROBOT)
+    return check_output(args.output, "-o", inputs=[robot_file], suffix=".mcap")
 
 
 def add_robot_arguments(parser) -> None:
@@ -31,7 +45,8 @@ def register(subparsers) -> None:
                               description="Simulate the PD-controlled elastic robot on its representative "
                               "pick-and-place load case; print the moved mass, J_osc and peak root stresses.")
     add_robot_arguments(p)
-    p.add_argument("-o", "--output", metavar="RUN.mcap", help="write the run as rosbag2-compatible MCAP")
+    p.add_argument("-o", "--output", metavar="RUN.mcap",
+                   help="write the run as rosbag2-compatible MCAP (must end in .mcap and not be an input)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
     p.add_argument("--cycles", type=int, default=None, metavar="N",
                    help="task cycles to simulate (default: trajectory.cycles of the robot file)")
@@ -53,12 +68,13 @@ def register(subparsers) -> None:
 def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float):
     """simulate() in 0.1 s chunks, each streamed to the rerun viewer at `target` as it is computed."""
     from .review.live import LiveLogger
+    from .run_checks import warn_saturation
     from .simulate import concat_results, stream
 
     live = LiveLogger(target, name=robot.name, robot=robot)
     chunks = []
     try:
-        for chunk in stream(robot, chunk_s=0.1, cycles=cycles, rate_hz=rate_hz):
+        for chunk in stream(robot, chunk_s=0.1, cycles=cycles, rate_hz=rate_hz, kept=True):
             live.log(chunk)
             chunks.append(chunk)
     except BaseException:
@@ -68,13 +84,15 @@ def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float):
             pass
         raise
     live.close()
-    return concat_results(chunks)
+    result = concat_results(chunks)
+    warn_saturation(result.joint_names, result.tau_motor_nm, [j.gearbox.torque_max_nm for j in robot.joints])
+    return result
 
 
-def _summary(result, wall_s: float) -> dict:
+def _summary(result, wall_s: float, robot_name: str) -> dict:
     peaks = result.peak_stresses_pa()
     return {
-        "robot": result.robot_yaml.splitlines()[0].partition(":")[2].strip() if result.robot_yaml else "",
+        "robot": robot_name,
         "mass_kg": result.mass_kg, "J_osc_m": result.J_osc_m, "t_task_s": result.t_task_s,
         "cycle_end_s": result.cycle_end_s, "samples": int(result.t_s.size),
         "wall_s": wall_s, "real_time_factor": (result.t_s[-1] / wall_s) if wall_s > 0 else math.inf,
@@ -87,6 +105,7 @@ def run_simulate(args) -> int:
     from .robot import load_robot
     from .simulate import simulate
 
+    output = _checked_output(args)       # before the simulation: a bad -o costs no minutes
     robot = load_robot(args.robot, args.overrides)
     if args.cycles is not None and args.cycles < 1:
         raise UserError(f"--cycles = {args.cycles} must be >= 1")
@@ -100,18 +119,18 @@ def run_simulate(args) -> int:
     else:
         result = simulate(robot, cycles=cycles, rate_hz=rate)
     wall = time.perf_counter() - t0
-    if args.output:
+    if output is not None:
         from .bag import write_run_mcap
 
-        write_run_mcap(args.output, result)
-    s = _summary(result, wall)
+        write_run_mcap(output, result)
+    s = _summary(result, wall, robot.name)
     if args.json:
         if args.output:
             s["output"] = args.output
         json.dump(s, sys.stdout, indent=2, allow_nan=False)
         print()
         return 0
-    print(f"robot: {robot.name}   task: {result.t_task_s:.3f} s ({cycles} cycle(s)), "
+    print(f"robot: {robot.name}   task: {seconds_text(result.t_task_s)} s ({cycles} cycle(s)), "
           f"{result.t_s.size} samples at {rate:g} Hz, simulated in {wall:.2f} s wall "
           f"({s['real_time_factor']:.1f}x real time)")
     print(f"moved mass m(p): {result.mass_kg:.3f} kg")
@@ -138,6 +157,8 @@ def run_modes(args) -> int:
     from .modes import robot_modes
     from .robot import load_robot
 
+    if args.count < 1:
+        raise UserError(f"--count = {args.count} must be at least 1 (the number of modes to print)")
     robot = load_robot(args.robot, args.overrides)
     modes = robot_modes(robot, _parse_pose(args.pose))
     if args.json:

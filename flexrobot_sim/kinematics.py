@@ -21,7 +21,9 @@ gear spring).  The arrays come from model.build_model (a ModelData named tuple).
 write into preallocated arrays (no temporaries; the series functions allocate their workspace once),
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
-array per call and dominated these kernels.
+array per call and dominated these kernels.  The once-per-sample kernels (body_motion, the end
+effector, rigid gravity torques) are plain calls instead: numba-IR inlining multiplies the cold
+compile time of every caller, and per sample the call costs nothing measurable (issue 17).
 """
 
 from typing import NamedTuple
@@ -464,7 +466,8 @@ def centre_line(q, D) -> CentreLine:
     return CentreLine(links, br[hidx], ee_r, np.array(segs))
 
 
-@njit(cache=True, inline="always")
+# once per sample: a call, not numba-IR inlining, which cost ~10 s of cold compile per caller
+@njit(cache=True)
 def _end_effector_into(q, D, S, out):
     """End-effector position (world) at q (positions only) into out; S: (4, 3, 3) scratch.
     Walks the chain to the last tip frame (r, A) and adds the end-effector offset."""
@@ -548,7 +551,8 @@ def rigid_gravity_workspace(D):
     return (np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj + 1, 3)), np.zeros(nj + 1), np.zeros((3, 3, 3)))
 
 
-@njit(cache=True, inline="always")
+# once per sample: a call, not numba-IR inlining (cold compile of each caller)
+@njit(cache=True)
 def _rigid_gravity_torques_into(q_joint, D, W, tau):
     """rigid_gravity_torques written into tau, with the scratch W of rigid_gravity_workspace."""
     nj = D.nj
@@ -710,7 +714,8 @@ def body_motion_workspace(D):
                       np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros((2, 4, 3)), np.zeros((2, 3, 3)))
 
 
-@njit(cache=True, inline="always")
+# once per sample: a call; inlined (with its 2 x _acc_point) into root_loads_series it took ~70 s to compile
+@njit(cache=True)
 def body_motion(q, dq, ddq, D, W):
     """body_accelerations into the workspace W (a BodyMotion): no allocation."""
     nj = D.nj

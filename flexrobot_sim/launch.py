@@ -1,4 +1,4 @@
-"""`flexrobot launch [--params FILE] [--record OUT.mcap]`: the ROS graph without ros2 launch.
+"""`flexrobot launch [--params FILE] [--record [OUT.mcap]]`: the ROS graph without ros2 launch.
 
 Starts fatigue_node, lifetime_monitor (and recorder_node with --record), then sim_node, each a
 separate process with the same parameter file; sim_node waits until the consumers are matched
@@ -7,6 +7,8 @@ line, prefixed with the node name. When the sim finishes (or on Ctrl-C / SIGTERM
 are stopped in order with SIGINT: the sim first, then the consumers, which drain what they
 already received and close (the recorder writes a valid indexed file). A process that does not
 stop in time gets SIGTERM, then SIGKILL. Exit code: 0 when every node ended cleanly.
+Outputs the parameter file leaves open go to the user data directory (default_outputs), never
+into the current directory.
 """
 
 import os
@@ -36,12 +38,16 @@ def register(subparsers):
                     "separate processes, forward their logs, and stop them all cleanly when the sim finishes "
                     "or on Ctrl-C.")
     p.add_argument("--params", metavar="FILE", help="ROS parameter YAML for all nodes (default: config/nodes.yaml)")
-    p.add_argument("--record", metavar="OUT.mcap", help="also record the sim topics into this MCAP file")
+    p.add_argument("--record", metavar="OUT.mcap", nargs="?", const="",
+                   help="also record the sim topics into this MCAP file (no name: flexrobot_<date>_<time>.mcap "
+                        "in the user data directory, $FLEXROBOT_DATA_DIR)")
     p.set_defaults(func=run)
     return p
 
 
-def _params_file(path: str | None) -> Path:
+def _params_file(path: str | None) -> tuple[Path, dict]:
+    """The parameter file (given or the shipped config/nodes.yaml) and its content, checked as
+    the nodes check it (common.check_params_file: regular, bounded, valid YAML, a mapping)."""
     from flexrobot_fatigue.paths import config_file
     from flexrobot_fatigue.yaml_file import read_yaml
 
@@ -49,7 +55,34 @@ def _params_file(path: str | None) -> Path:
     doc = read_yaml(p, "parameter")
     if not isinstance(doc, dict):
         raise UserError(f"parameter file {str(p)!r} must map node names to ros__parameters")
-    return p
+    return p, doc
+
+
+def node_param_given(doc: dict, node: str, name: str) -> bool:
+    """True when the parameter file sets `name` for `node` (by its name, /name or /**)."""
+    for key in (node, f"/{node}", "/**"):
+        section = doc.get(key)
+        params = section.get("ros__parameters") if isinstance(section, dict) else None
+        if isinstance(params, dict) and name in params:
+            return True
+    return False
+
+
+def default_outputs(doc: dict, record: str | None) -> tuple[list[str], str | None]:
+    """Launch's choice of the outputs the parameter file leaves open, never in the current
+    directory: the monitor's state file (user_data_dir()/lifetime_state.json, one service life
+    across launches) and, for --record without a name, the recorder's file. Returns (the extra
+    lifetime_monitor arguments, the recording path or None)."""
+    from flexrobot_fatigue.paths import user_data_dir
+
+    monitor = []
+    if not node_param_given(doc, "lifetime_monitor", "state_file"):
+        monitor = ["-p", f"state_file:={user_data_dir() / 'lifetime_state.json'}"]
+    if record == "":
+        from flexrobot_sim.nodes.recorder_node import default_output
+
+        record = str(default_output())
+    return monitor, record
 
 
 def sim_wait_spec(record: bool) -> list[str]:
@@ -117,47 +150,54 @@ class Graph:
 
 
 def run(args) -> int:
-    params = _params_file(args.params)
-    record = args.record
+    params, doc = _params_file(args.params)
+    monitor_args, record = default_outputs(doc, args.record)
     if record:
         out = Path(record)
         if out.parent and not out.parent.exists():
             raise UserError(f"directory of --record {record!r} does not exist")
+        if out.exists() and out.resolve() == params.resolve():
+            raise UserError(f"--record {record!r} is the parameter file: an output never replaces an input")
     graph = Graph(params, record)
     stop = {"sig": None}
 
-    def on_term(signum, _frame):
+    def on_signal(signum, _frame):
         stop["sig"] = signal.Signals(signum).name
 
-    previous = signal.signal(signal.SIGTERM, on_term)
+    # Both explicitly: a shell's `&` starts us with SIGINT ignored (no KeyboardInterrupt then).
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     consumers = ["fatigue_node", "lifetime_monitor"] + (["recorder_node"] if record else [])
+    extra = {"lifetime_monitor": monitor_args,
+             "recorder_node": ["-p", f"output:={Path(record).resolve()}"] if record else []}
     try:
         for name in consumers:
-            graph.start(name, ["-p", f"output:={Path(record).resolve()}"] if name == "recorder_node" else [])
+            graph.start(name, extra.get(name, []))
         spec = ", ".join(f"'{s}'" for s in sim_wait_spec(bool(record)))
         graph.start("sim_node", ["-p", f"wait_for_subscribers:=[{spec}]"])
         graph.say(f"started {', '.join(graph.procs)} (parameters {params})")
-        try:
-            while stop["sig"] is None:
-                sim = graph.procs["sim_node"].poll()
-                if sim is not None:
-                    graph.say(f"sim_node finished (exit {sim}); stopping the others")
-                    break
-                dead = [n for n in consumers if graph.procs[n].poll() is not None]
-                if dead:
-                    graph.say(f"{', '.join(dead)} exited unexpectedly; stopping the graph")
-                    break
-                time.sleep(0.1)
-            else:
-                graph.say(f"{stop['sig']}: stopping the graph")
-        except KeyboardInterrupt:
-            graph.say("Ctrl-C: stopping the graph")
+        if monitor_args:
+            graph.say(f"lifetime state: {monitor_args[1].split(':=', 1)[1]}")
+        if record:
+            graph.say(f"recording to {Path(record).resolve()}")
+        while stop["sig"] is None:
+            sim = graph.procs["sim_node"].poll()
+            if sim is not None:
+                graph.say(f"sim_node finished (exit {sim}); stopping the others")
+                break
+            dead = [n for n in consumers if graph.procs[n].poll() is not None]
+            if dead:
+                graph.say(f"{', '.join(dead)} exited unexpectedly; stopping the graph")
+                break
+            time.sleep(0.1)
+        else:
+            graph.say(f"{'Ctrl-C' if stop['sig'] == 'SIGINT' else stop['sig']}: stopping the graph")
         graph.stop(["sim_node"])
         graph.stop(consumers)
     finally:
         graph.stop(list(graph.procs))
         graph.finish()
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     codes = {n: p.returncode for n, p in graph.procs.items()}
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
     if bad:

@@ -63,8 +63,11 @@ def held_equilibrium(robot, pose_rad, model=None):
 
     z0 = q_base[nj:][free_z]
     sol = root(resid, z0, method="hybr", options={"xtol": 1e-14})
-    if np.abs(resid(sol.x)).max() > 1e-6 * max(1.0, np.abs(resid(z0)).max()):
-        raise UserError(f"no static equilibrium found at the pose {pose.tolist()} rad: {sol.message}")
+    left = float(np.abs(resid(sol.x)).max())
+    tol = 1e-6 * max(1.0, float(np.abs(resid(z0)).max()))
+    if not left <= tol:     # the residual, not root's message (which may read "converged")
+        raise UserError(f"no static equilibrium found at the pose {np.round(pose, 6).tolist()} rad: the largest "
+                        f"generalized force left is {left:.3g} (tolerance {tol:.3g})")
     return model, full(sol.x), free_z, resid, full
 
 
@@ -80,6 +83,19 @@ def robot_modes(robot, pose_rad=None, *, eps: float = 1e-7) -> Modes:
                             f"({', '.join(robot.joint_names)})")
         if not np.all(np.isfinite(pose)):
             raise UserError("--pose values must be finite numbers (rad)")
+        for i, (j, q) in enumerate(zip(robot.joints, pose, strict=True)):
+            if not j.q_min_rad <= q <= j.q_max_rad:
+                raise UserError(f"--pose: {j.name} = {q:g} rad is outside joints.{i + 1}.limits "
+                                f"[{j.q_min_rad:g}, {j.q_max_rad:g}] rad")
+    try:
+        return _modes_at(robot, pose, eps)
+    except np.linalg.LinAlgError as exc:   # a singular mass matrix: the Ritz basis lost its digits
+        raise UserError(f"the linearised model at the pose is numerically singular ({exc}); use fewer "
+                        f"shape functions or simulation.shape_functions.kind: eigen") from None
+
+
+def _modes_at(robot, pose, eps) -> Modes:
+    nj = len(robot.joints)
     model, q_eq, free_z, resid, full = held_equilibrium(robot, pose)
     D = model.data
     n = D.n

@@ -30,6 +30,7 @@ from flexrobot_fatigue.yaml_file import read_yaml
 
 from . import shape_functions
 from .gearbox import Gearbox
+from .trajectory import _validate_waypoints
 
 DEFAULT_ROBOT = "robot.yaml"
 
@@ -47,6 +48,23 @@ _SIM = {"rate_hz", "substeps", "shape_functions", "quadrature_points", "geometri
         "structural_damping", "rotary_inertia", "rho_inf", "newton_tol", "max_newton", "static_start",
         "dynamics"}
 DYNAMICS = ("auto", "direct", "recursive")
+
+# Physical plausibility bounds (README "What is checked before anything runs"): beyond them a value
+# is a typo or a unit slip, and the dynamics overflow or lose all significant digits.
+LINK_LENGTH_MAX_M = 100.0       # longer than any serial robot arm (and than the Euler-Bernoulli scope)
+MASS_MAX_KG = 1.0e5             # payload / housing: 100 t, beyond any robot's payload
+INERTIA_MAX_KGM2 = MASS_MAX_KG * 10.0**2    # 100 t at 10 m
+GEAR_RATIO_MAX = 1.0e5          # multi-stage gearheads reach a few thousand
+GEAR_STIFFNESS_MAX_NM_RAD = 1.0e12   # large industrial gears are ~1e7; 1e9 already acts rigid
+GEAR_DAMPING_MAX_NMS_RAD = 1.0e9
+ROTOR_INERTIA_RANGE_KGM2 = (1.0e-10, 1.0e3)   # a micromotor's rotor .. a ship's turbine
+SUBSTEPS_MAX = 1000             # more: raise simulation.rate_hz instead (the step is 1 / (rate x substeps))
+KP_MAX_PER_GEAR_STIFFNESS = 1.0e6   # kp / c: the motor is locked anyway; beyond, digits are lost
+PD_DAMPING_RATIO_MAX = 1.0e3        # kd / (2 sqrt((kp + c) J_M i^2)): a motor that never moves
+# monomials (xi/L)^k make a Hilbert-like mass matrix: from 10 per direction it is singular in double
+# precision (the clamped-link eigenproblem fails); the orthogonal eigenfunctions are fine up to 12
+SHAPE_FUNCTIONS_MAX = {"poly": 8, "eigen": 12}
+RATE_MAX_HZ = 1.0e6             # a 1 us step resolves 100 kHz, far above any structural mode of an arm
 
 
 # ----------------------------------------------------------------------------- described parts
@@ -156,7 +174,8 @@ def _is_num(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, int | float)
 
 
-def _num(spec: dict, key: str, where: str, *, default=None, positive=False, nonneg=False, finite=True):
+def _num(spec: dict, key: str, where: str, *, default=None, positive=False, nonneg=False, finite=True,
+         maximum=None, why=""):
     if key not in spec or spec[key] is None:
         if default is None:
             raise UserError(f"{where}.{key} is missing")
@@ -176,6 +195,8 @@ def _num(spec: dict, key: str, where: str, *, default=None, positive=False, nonn
         raise UserError(f"{where}.{key} = {v!r} must be > 0")
     if nonneg and not v >= 0:
         raise UserError(f"{where}.{key} = {v!r} must be >= 0")
+    if maximum is not None and v > maximum:
+        raise UserError(f"{where}.{key} = {v:g} is beyond the plausible maximum {maximum:g}{why}")
     return v
 
 
@@ -223,6 +244,9 @@ def _inertia(spec, key, where):
         raise UserError(f"{where}.{key} = {v!r} must be 3 principal values or a 3x3 matrix (kg m^2)")
     if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() < -1e-12 * max(1.0, abs(arr).max()):
         raise UserError(f"{where}.{key} must be symmetric positive semi-definite")
+    if abs(arr).max() > INERTIA_MAX_KGM2:
+        raise UserError(f"{where}.{key} = {abs(arr).max():g} kg m^2 is beyond the plausible maximum "
+                        f"{INERTIA_MAX_KGM2:g} kg m^2 (100 t at 10 m: a typo or a unit slip?)")
     return arr
 
 
@@ -246,7 +270,8 @@ def _rpy(rpy):
 # ----------------------------------------------------------------------------- parsing
 def _body(spec, where) -> RigidBody:
     _check_keys(spec, _BODY, where)
-    return RigidBody(mass_kg=_num(spec, "mass", where, nonneg=True),
+    return RigidBody(mass_kg=_num(spec, "mass", where, nonneg=True, maximum=MASS_MAX_KG,
+                                  why=" kg (100 t: a typo or a unit slip?)"),
                      cog_m=_vec3(spec, "cog", where, default=[0.0, 0.0, 0.0]),
                      inertia_kgm2=_inertia(spec, "inertia", where))
 
@@ -258,8 +283,10 @@ def _shapes(spec, where, default: ShapeSpec | None) -> ShapeSpec:
     if kind not in shape_functions.KINDS:
         raise UserError(f"{where}.kind = {kind!r} is not one of {', '.join(shape_functions.KINDS)}")
     n = [_int(spec, k, where, default=dv, minimum=0) for k, dv in (("v", d.n_v), ("w", d.n_w), ("theta", d.n_t))]
-    if max(n) > 12:
-        raise UserError(f"{where}: at most 12 shape functions per direction (got {max(n)})")
+    limit = SHAPE_FUNCTIONS_MAX[kind]
+    if max(n) > limit:
+        raise UserError(f"{where}: at most {limit} shape functions per direction with kind {kind} (got "
+                        f"{max(n)})" + ("; kind: eigen takes up to 12" if kind == "poly" else ""))
     return ShapeSpec(kind, *n)
 
 
@@ -274,15 +301,24 @@ def _joint(spec, i, n_links_hint) -> Joint:
         raise UserError(f"{where}.gearbox is missing")
     _check_keys(g, _GEAR, f"{where}.gearbox")
     gw = f"{where}.gearbox"
-    gear = Gearbox(ratio=_num(g, "ratio", gw, positive=True),
-                   stiffness_nm_rad=_num(g, "stiffness", gw, positive=True),
-                   damping_nms_rad=_num(g, "damping", gw, nonneg=True),
-                   rotor_inertia_kgm2=_num(g, "rotor_inertia", gw, positive=True),
+    jm = _num(g, "rotor_inertia", gw, positive=True, maximum=ROTOR_INERTIA_RANGE_KGM2[1], why=" kg m^2")
+    if jm < ROTOR_INERTIA_RANGE_KGM2[0]:
+        raise UserError(f"{gw}.rotor_inertia = {jm:g} kg m^2 is below the plausible minimum "
+                        f"{ROTOR_INERTIA_RANGE_KGM2[0]:g} kg m^2 (a typo or a unit slip?)")
+    gear = Gearbox(ratio=_num(g, "ratio", gw, positive=True, maximum=GEAR_RATIO_MAX),
+                   stiffness_nm_rad=_num(g, "stiffness", gw, positive=True, maximum=GEAR_STIFFNESS_MAX_NM_RAD,
+                                         why=" N m/rad (1e9 already acts rigid)"),
+                   damping_nms_rad=_num(g, "damping", gw, nonneg=True, maximum=GEAR_DAMPING_MAX_NMS_RAD,
+                                        why=" N m s/rad"),
+                   rotor_inertia_kgm2=jm,
                    torque_max_nm=_num(g, "torque_max", gw, positive=True))
     ctrl = spec.get("control", {})
     _check_keys(ctrl, _JCTRL, f"{where}.control")
     lim = spec.get("limits", {})
     _check_keys(lim, _LIMITS, f"{where}.limits")
+    kp = _num(ctrl, "kp", f"{where}.control", nonneg=True, default=0.0)
+    kd = _num(ctrl, "kd", f"{where}.control", nonneg=True, default=0.0)
+    _check_gains(kp, kd, gear, where)
     q_min = _num(lim, "q_min", f"{where}.limits", default=-math.pi)
     q_max = _num(lim, "q_max", f"{where}.limits", default=math.pi)
     if not q_max > q_min:
@@ -291,11 +327,29 @@ def _joint(spec, i, n_links_hint) -> Joint:
                  rotation=_rpy(_vec3(spec, "rpy", where, default=[0.0, 0.0, 0.0])),
                  axis=_vec3(spec, "axis", where, unit=True), gearbox=gear,
                  housing=_body(spec.get("housing", {"mass": 0.0}), f"{where}.housing"),
-                 kp_nm_rad=_num(ctrl, "kp", f"{where}.control", nonneg=True, default=0.0),
-                 kd_nms_rad=_num(ctrl, "kd", f"{where}.control", nonneg=True, default=0.0),
+                 kp_nm_rad=kp, kd_nms_rad=kd,
                  q_min_rad=q_min, q_max_rad=q_max,
                  v_max_rad_s=_num(lim, "v_max", f"{where}.limits", positive=True, default=math.inf, finite=False),
                  prescribed=_bool(spec, "prescribed", where, default=False))
+
+
+def _check_gains(kp: float, kd: float, gear: Gearbox, where: str) -> None:
+    """Refuse PD gains no drive has.  The generalized-alpha scheme is unconditionally stable for the
+    linear PD + gear loop (Chung & Hulbert 1993), so the step sets no bound; kp far above the gear
+    stiffness c only locks the motor harder (J_osc unchanged from kp = 1e7 to 1e10 N m/rad on the
+    default elbow) while round-off grows with kp / c: the static start fails from kp / c ~ 2e7.
+    kd is bounded by the damping ratio of the motor on kp + c: far above it the motor creeps."""
+    c = gear.stiffness_nm_rad
+    if kp > KP_MAX_PER_GEAR_STIFFNESS * c:
+        raise UserError(f"{where}.control.kp = {kp:g} N m/rad is above {KP_MAX_PER_GEAR_STIFFNESS:g} x the gear "
+                        f"stiffness {where}.gearbox.stiffness = {c:g} N m/rad (bound {KP_MAX_PER_GEAR_STIFFNESS * c:g}):"
+                        f" the motor is locked long before, and the simulation loses its significant digits")
+    zeta = kd / (2.0 * math.sqrt((kp + c) * gear.reflected_inertia_kgm2))
+    if zeta > PD_DAMPING_RATIO_MAX:
+        kd_max = PD_DAMPING_RATIO_MAX * 2.0 * math.sqrt((kp + c) * gear.reflected_inertia_kgm2)
+        raise UserError(f"{where}.control.kd = {kd:g} N m s/rad gives the motor a damping ratio of {zeta:.3g} "
+                        f"on kp + gear stiffness (bound {PD_DAMPING_RATIO_MAX:g}, i.e. kd <= {kd_max:.3g} N m s/rad):"
+                        f" the motor would barely move")
 
 
 def _link(spec, i, joints, default_shapes, materials_file) -> Link:
@@ -322,10 +376,20 @@ def _link(spec, i, joints, default_shapes, materials_file) -> Link:
     if "section" not in spec:
         raise UserError(f"{where}.section is missing")
     section = make_section(spec["section"], where=f"{where}.section")
-    return Link(name=f"link{i + 1}", joint=j, length_m=_num(spec, "length", where, positive=True),
+    length = _num(spec, "length", where, positive=True, maximum=LINK_LENGTH_MAX_M,
+                  why=" m (a typo or a unit slip? lengths are in m)")
+    return Link(name=f"link{i + 1}", joint=j, length_m=length,
                 offset_m=_vec3(spec, "offset", where, default=[0.0, 0.0, 0.0]), material=material,
                 section=section,
                 shapes=_shapes(spec.get("shape_functions", {}), f"{where}.shape_functions", default_shapes))
+
+
+def _substeps(spec, where) -> int:
+    n = _int(spec, "substeps", where, default=1)
+    if n > SUBSTEPS_MAX:
+        raise UserError(f"{where}.substeps = {n} is above {SUBSTEPS_MAX}: raise simulation.rate_hz instead "
+                        f"(the step is 1 / (rate_hz x substeps))")
+    return n
 
 
 def _sim(spec) -> tuple[SimSettings, ShapeSpec]:
@@ -341,11 +405,13 @@ def _sim(spec) -> tuple[SimSettings, ShapeSpec]:
     rho = _num(spec, "rho_inf", where, default=0.8)
     if not 0.0 <= rho <= 1.0:
         raise UserError(f"{where}.rho_inf = {rho} must be in [0, 1]")
-    return SimSettings(rate_hz=_num(spec, "rate_hz", where, positive=True, default=1000.0),
-                       substeps=_int(spec, "substeps", where, default=1),
+    return SimSettings(rate_hz=_num(spec, "rate_hz", where, positive=True, default=1000.0, maximum=RATE_MAX_HZ,
+                                    why=" Hz (a 1 us step resolves 100 kHz, far above the arm's modes)"),
+                       substeps=_substeps(spec, where),
                        quadrature_points=nq,
                        geometric_stiffening=_bool(spec, "geometric_stiffening", where, default=True),
-                       structural_damping=_num(spec, "structural_damping", where, nonneg=True, default=0.0),
+                       structural_damping=_num(spec, "structural_damping", where, nonneg=True, default=0.0,
+                                               maximum=1.0, why=" (a damping ratio: 1 is critical)"),
                        rotary_inertia=_bool(spec, "rotary_inertia", where, default=False),
                        rho_inf=rho, newton_tol=_num(spec, "newton_tol", where, positive=True, default=1e-8),
                        max_newton=_int(spec, "max_newton", where, default=12),
@@ -372,6 +438,10 @@ def parse_robot(spec: dict, base_dir: Path | None = None) -> Robot:
     ls = spec.get("links", [])
     if not isinstance(ls, list):
         raise UserError("links must be a list of elastic links")
+    if not ls:
+        # the method rates the roots of elastic links: a rigid robot has no stress to rate
+        raise UserError("links is empty: at least one elastic link is required (the stresses and the "
+                        "fatigue lifetime are those of the elastic links' roots)")
     links = tuple(_link(lk, i, joints, shapes, mfile) for i, lk in enumerate(ls))
     carried = [lk.joint for lk in links]
     if len(set(carried)) != len(carried):
@@ -397,12 +467,16 @@ def parse_robot(spec: dict, base_dir: Path | None = None) -> Robot:
 
 
 def _check_trajectory(robot: Robot) -> None:
-    """Plan the load case once: bad trajectory keys, waypoints outside the joint limits and
-    velocity limits above the joints' limits raise UserError naming the key."""
-    traj = robot.trajectory()
+    """Plan the load case once: bad trajectory keys, waypoints of the wrong width or outside the
+    joint limits and velocity limits above the joints' limits raise UserError naming the key."""
     nj = len(robot.joints)
-    if traj.n_joints != nj:
-        raise UserError(f"trajectory.waypoints have {traj.n_joints} joint values, the robot has {nj} joints")
+    # the waypoints' width first: planning would blame the per-joint limits for a short waypoint
+    wp = robot.trajectory_spec.get("waypoints")
+    wp = _validate_waypoints(wp, "trajectory") if wp is not None else None
+    if wp is not None and wp.shape[1] != nj:
+        raise UserError(f"trajectory.waypoints have {wp.shape[1]} joint values each, the robot has {nj} "
+                        f"joints ({', '.join(robot.joint_names)})")
+    traj = robot.trajectory()
     for k, wp in enumerate(traj.waypoints_rad):
         for i, j in enumerate(robot.joints):
             if not j.q_min_rad <= wp[i] <= j.q_max_rad:

@@ -59,12 +59,19 @@ class StressPoint(NamedTuple):
     z_m: float
 
 
+# plausible tube sizes: below a 10 um foil or above 10 m is a unit slip, and K_el, M_el lose their digits
+SIZE_MIN_M, SIZE_MAX_M = 1.0e-5, 10.0
+
+
 def _check_size(field: str, value: float) -> None:
-    """Sizes must be finite positive numbers (bool is not a size)."""
+    """Sizes must be finite positive numbers (bool is not a size) within [SIZE_MIN_M, SIZE_MAX_M]."""
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise UserError(f"section.{field} = {value!r} must be a number in m")
     if not math.isfinite(value) or value <= 0.0:
         raise UserError(f"section.{field} = {value!r} m must be a finite positive size")
+    if not SIZE_MIN_M <= value <= SIZE_MAX_M:
+        raise UserError(f"section.{field} = {value:g} m is outside the plausible [{SIZE_MIN_M:g}, {SIZE_MAX_M:g}] m "
+                        f"(a typo or a unit slip? sizes are in m)")
 
 
 def _check_choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -415,6 +422,16 @@ _PROFILES: dict[str, tuple[type[Section], tuple[str, ...], tuple[str, ...]]] = {
 }
 
 
+def _yaml_number(value):
+    """YAML 1.1 reads 1e-3 (no dot) as a string: take it as the number it spells."""
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
 def make_section(spec: dict, where: str = "section") -> Section:
     """Build a profile from its YAML mapping, e.g. {profile: hollow_square, a: 0.035, t: 0.004}.
 
@@ -436,7 +453,7 @@ def make_section(spec: dict, where: str = "section") -> Section:
     for key in required:
         if key not in spec:
             raise UserError(f"{where}.{key} is missing for profile {profile}")
-    kwargs = {f"{k}_m": spec[k] for k in required}
+    kwargs = {f"{k}_m": _yaml_number(spec[k]) for k in required}
     kwargs.update({k: spec[k] for k in optional if k in spec})
     try:
         return cls(**kwargs)

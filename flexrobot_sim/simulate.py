@@ -18,10 +18,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexrobot_fatigue.errors import UserError
+
+from . import run_checks
 from .control import PDGains, feedforward
 from .integrate import NEWTON_FAILED, OK, IntegrationError, genalpha_coefficients, genalpha_run
-from .model import build_model, mass_and_rhs
+from .model import build_model, gravity_torques, mass_and_rhs
 from .stress import LOAD_NAMES, root_loads_series, stresses
+
+
+class SimulationError(UserError, IntegrationError):
+    """The simulation of this robot failed (diverged, no static start): a consequence of its
+    description, so the CLI reports it as one line with exit code 2 (still an IntegrationError)."""
 
 
 @dataclass
@@ -69,10 +77,20 @@ class Simulator:
     def __init__(self, robot, *, rate_hz: float = 1000.0, cycles: int | None = 1):
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"rate_hz = {rate_hz!r} must be a positive number")
+        from .kernels import cold_notice
+
+        cold_notice()           # a cold numba cache (edited kernel source): say so before compiling
         self.robot = robot
-        self.model = build_model(robot)
+        try:
+            self.model = build_model(robot)
+        except np.linalg.LinAlgError as exc:   # e.g. a Ritz basis whose mass matrix lost its digits
+            raise SimulationError(f"the model of this robot is numerically singular ({exc}); use fewer shape "
+                                  f"functions or simulation.shape_functions.kind: eigen") from None
         self.gains = PDGains.from_robot(robot)
         self.traj = robot.trajectory(cycles=1)
+        # the motors must at least hold the arm at the start pose (else it falls through its limits)
+        run_checks.check_gravity_hold(robot, gravity_torques(self.traj.waypoints_rad[0].astype(float),
+                                                             self.model.data))
         self.cycles = cycles
         self.rate_hz = float(rate_hz)
         self.substeps = robot.sim.substeps
@@ -154,9 +172,16 @@ class Simulator:
             x = x + np.linalg.solve(K, r)
         else:
             sol = root(residual, x, method="hybr", options={"xtol": 1e-13})
-            if np.abs(residual(sol.x)).max() > 1e-8 * scale:
-                raise IntegrationError(f"no static equilibrium at the start pose q_d(0) = {q_d.tolist()} rad: "
-                                       f"{sol.message}")
+            left = np.abs(residual(sol.x))
+            if not left.max() <= 1e-8 * scale:
+                # name the worst coordinate and the residual: root's own message may say "converged"
+                # (its step tolerance) while the forces do not balance
+                names = [nm for nm, f in zip(self.model.coordinate_names(), free, strict=True) if f]
+                k = int(np.nanargmax(np.where(np.isfinite(left), left, np.inf)))
+                raise SimulationError(
+                    f"no static equilibrium at the start pose q_d(0) = {np.round(q_d, 6).tolist()} rad: the "
+                    f"generalized force on {names[k]} stays at {left[k]:.3g} (tolerance {1e-8 * scale:.3g}); "
+                    f"check the gains, gear stiffness and torque limits, or set simulation.static_start: false")
             x = sol.x
         q = q0.copy()
         q[free] = x
@@ -230,9 +255,10 @@ class Simulator:
                 t_fail = t_last + (k_fail + 1) * self.h
                 names = self.model.coordinate_names()
                 what = "Newton did not converge" if status == NEWTON_FAILED else "state is not finite"
-                raise IntegrationError(
-                    f"integrator failed at t = {t_fail:.6f} s ({what}, step {self.h:g} s): "
-                    f"diverging state {names[worst]} = {q[worst]:.6g}")
+                raise SimulationError(
+                    f"the simulation diverged at t = {t_fail:.6f} s ({what}, step {self.h:g} s): "
+                    f"diverging state {names[worst]} = {q[worst]:.6g}; raise simulation.substeps or "
+                    f"check the gains and stiffnesses")
             Q[start:], V[start:], ACC[start:], TAU[start:] = Qn, Vn, An, Tn
             self._state = (q, v, a, acc)
         self.k_out += n_samples
@@ -246,7 +272,9 @@ class Simulator:
         nj = D.nj
         if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(V))):
             bad = int(np.argwhere(~np.isfinite(Q).all(axis=1) | ~np.isfinite(V).all(axis=1))[0, 0])
-            raise IntegrationError(f"non-finite state at t = {t[bad]:.6f} s")
+            col = int(np.argwhere(~np.isfinite(Q[bad]) | ~np.isfinite(V[bad]))[0, 0])
+            raise SimulationError(f"the simulation diverged at t = {t[bad]:.6f} s: non-finite state "
+                                  f"{self.model.coordinate_names()[col]}")
         q_rigid = np.zeros_like(Q)
         q_rigid[:, nj:2 * nj] = QD
         ee_d = m.end_effector_series(q_rigid)
@@ -276,17 +304,31 @@ def simulate(robot, *, cycles: int = 1, rate_hz: float = 1000.0) -> SimResult:
     if isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 1:
         raise ValueError(f"cycles = {cycles!r} must be an integer >= 1")
     sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles)
+    _check_memory(sim)
     raw = sim.advance(sim.n_total)
     ends = [(c + 1) * sim.t_cycle_s for c in range(cycles)]
-    return sim.result(raw, t_task_s=sim.t_task_s, cycle_end_s=ends)
+    result = sim.result(raw, t_task_s=sim.t_task_s, cycle_end_s=ends)
+    run_checks.warn_saturation(result.joint_names, result.tau_motor_nm, sim.gains.tau_max)
+    return result
 
 
-def stream(robot, *, chunk_s: float = 0.1, cycles: int | None = None, rate_hz: float = 1000.0
-           ) -> Iterator[SimResult]:
+def _check_memory(sim: Simulator) -> None:
+    """Refuse, before allocating, a run whose whole arrays would not fit (run_checks.check_memory)."""
+    D = sim.model.data
+    n_links = len(sim.robot.links)
+    run_checks.check_memory(sim.n_total, run_checks.floats_per_sample(D.n, D.nj, n_links, 8 * n_links,
+                                                                      sim.substeps))
+
+
+def stream(robot, *, chunk_s: float = 0.1, cycles: int | None = None, rate_hz: float = 1000.0,
+           kept: bool = False) -> Iterator[SimResult]:
     """Consecutive chunks of about chunk_s each (cycles=None: forever).  Each chunk is a SimResult
     of its samples; J_osc_m is the chunk's maximum, cycle_end_s the cycle ends inside the chunk,
-    t_task_s the task duration (one cycle when endless)."""
+    t_task_s the task duration (one cycle when endless). kept: the caller keeps every chunk (to
+    concat_results them), so the whole run's memory is checked up front as in simulate()."""
     sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles)
+    if kept and cycles is not None:
+        _check_memory(sim)
     per = max(1, int(round(chunk_s * sim.rate_hz)))
     while True:
         raw = sim.advance(per)

@@ -12,7 +12,8 @@ points[i].time_from_start = offset of sample i; joint_names name the channels), 
 as sensor_msgs/JointState on JOINT_STATES (link side) and MOTOR_STATES, a std_msgs/Header on
 TASK_CYCLE for each task cycle that ended within the batch (stamp = cycle end, frame_id = cycle
 index from 0), and /clock = sim time of the batch's last sample. Times are integer ns,
-t_ns = round(t_s * 1e9).
+t_ns = round(t_s * 1e9). Every JointTrajectory carries the run id (run_id_of, also in RUN_INFO
+and META_RUN) in header.frame_id, so consumers can tell the runs apart.
 """
 
 import json
@@ -80,8 +81,10 @@ def _package_version() -> str:
         return "0+unknown"
 
 
-def run_metadata(result, *, t_task_s=None, J_osc_m=None) -> dict[str, dict[str, str]]:
-    """The MCAP metadata records of a run: topics.META_RUN and topics.META_POINTS."""
+_END_ONLY = ("t_task_s", "J_osc_m")            # META_RUN values known at the end of a run only
+
+
+def _run_records(result, t_task_s=None, J_osc_m=None) -> dict[str, dict[str, str]]:
     return {
         topics.META_RUN: {
             "robot_yaml": result.robot_yaml,
@@ -92,6 +95,27 @@ def run_metadata(result, *, t_task_s=None, J_osc_m=None) -> dict[str, dict[str, 
         },
         topics.META_POINTS: {p: result.point_materials.get(p, "") for p in result.stress_point_names},
     }
+
+
+def run_id_of(result) -> str:
+    """The run id: the first 16 hex digits of the SHA-256 of the run record known at the start
+    (stress points, META_RUN without the end-only values, META_POINTS; JSON, sorted keys). A
+    function of the run alone, so `flexrobot simulate -o` and sim_node + recorder agree."""
+    import hashlib
+
+    meta = _run_records(result, t_task_s=0.0, J_osc_m=0.0)
+    for key in _END_ONLY:
+        meta[topics.META_RUN].pop(key)
+    record = {"stress_points": list(result.stress_point_names), **meta}
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def run_metadata(result, *, t_task_s=None, J_osc_m=None, run_id: str | None = None) -> dict[str, dict[str, str]]:
+    """The MCAP metadata records of a run: topics.META_RUN (with the run id, run_id_of) and
+    topics.META_POINTS."""
+    meta = _run_records(result, t_task_s, J_osc_m)
+    meta[topics.META_RUN]["run_id"] = run_id_of(result) if run_id is None else run_id
+    return meta
 
 
 def sample_rows(chunk) -> dict[str, np.ndarray]:
@@ -136,6 +160,7 @@ class SimStreamEncoder:
         self.J_osc_m = 0.0
         self.t_first_s: float | None = None
         self.t_last_s: float | None = None
+        self.run_id: str | None = None             # run_id_of the first chunk (or run_info's result)
 
     @classmethod
     def from_result(cls, result, *, batch_size: int = DEFAULT_BATCH) -> "SimStreamEncoder":
@@ -150,7 +175,7 @@ class SimStreamEncoder:
         stamp = int(t_ns[0])
         offsets = t_ns - stamp
         for topic, (names, fields) in TRAJECTORY_STREAMS.items():
-            data = cdr.encode_trajectory(stamp, self._names(names), offsets,
+            data = cdr.encode_trajectory(stamp, self._names(names), offsets, frame_id=self.run_id or "",
                                          **{f: rows[a] for f, a in fields.items()})
             out.append(StreamMessage(topic, data, stamp))
         last = int(t_ns[-1])
@@ -171,6 +196,8 @@ class SimStreamEncoder:
         out: list[StreamMessage] = []
         t_ns = to_ns(chunk.t_s) if chunk is not None else np.empty(0, np.int64)
         if t_ns.size:
+            if self.run_id is None:
+                self.run_id = run_id_of(chunk)
             rows = sample_rows(chunk)
             if t_ns.size > 1:
                 self._dt_ns = int(t_ns[1] - t_ns[0])
@@ -207,12 +234,14 @@ class SimStreamEncoder:
         """RUN_INFO content: the META_RUN and META_POINTS records of `result` (t_task_s and J_osc_m
         may be given; J_osc_m defaults to the running max over the chunks encoded); the start
         version lacks t_task_s and J_osc_m (known at the end only)."""
+        if self.run_id is None:
+            self.run_id = run_id_of(result)
         meta = run_metadata(result, t_task_s=0.0 if t_task_s is None and not final else t_task_s,
-                            J_osc_m=self.J_osc_m if J_osc_m is None else J_osc_m)
+                            J_osc_m=self.J_osc_m if J_osc_m is None else J_osc_m, run_id=self.run_id)
         if not final:
-            for key in ("t_task_s", "J_osc_m"):
+            for key in _END_ONLY:
                 meta[topics.META_RUN].pop(key)
-        return {"final": final, "stress_points": self.stress_point_names, **meta}
+        return {"final": final, "run_id": self.run_id, "stress_points": self.stress_point_names, **meta}
 
     @property
     def t_task_s(self) -> float:

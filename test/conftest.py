@@ -18,9 +18,11 @@ def _next_domain_id() -> int:
 
 
 @pytest.fixture
-def ros_env():
-    """Environment for ROS subprocesses: own ROS_DOMAIN_ID, discovery on localhost only."""
+def ros_env(tmp_path):
+    """Environment for ROS subprocesses: own ROS_DOMAIN_ID, discovery on localhost only, and the
+    per-user data directory (node outputs with no path given) inside the test's tmp_path."""
     env = dict(os.environ)
+    env["FLEXROBOT_DATA_DIR"] = str(tmp_path / "data")
     env["ROS_DOMAIN_ID"] = str(_next_domain_id())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)

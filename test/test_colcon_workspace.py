@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import REPO, VENV_BIN
@@ -106,7 +107,8 @@ def test_ros2_run_starts_each_node(workspace, ros_env, executable, ros_args, mes
 
 def test_ros2_run_recorder_with_the_installed_params_file(workspace, ros_env, tmp_path):
     """`ros2 run flexrobot recorder_node --ros-args --params-file <share>/config/nodes.yaml`:
-    records until SIGINT, then closes a valid rosbag2 MCAP (its output name from the file)."""
+    records until SIGINT, then closes a valid rosbag2 MCAP; nodes.yaml names no output, so it goes
+    to the per-user data directory (FLEXROBOT_DATA_DIR here), never into the current directory."""
     from mcap.reader import make_reader
 
     params = workspace / "install" / "flexrobot" / "share" / "flexrobot" / "config" / "nodes.yaml"
@@ -123,7 +125,11 @@ def test_ros2_run_recorder_with_the_installed_params_file(workspace, ros_env, tm
     finally:
         proc.kill()
     assert proc.returncode == 0, out
-    path = workspace / "flexrobot_run.mcap"                  # nodes.yaml: output "flexrobot_run.mcap"
+    assert not list(workspace.glob("*.mcap"))
+    recorded = list(Path(ros_env["FLEXROBOT_DATA_DIR"]).glob("flexrobot_*.mcap"))
+    assert len(recorded) == 1, out
+    path = recorded[0]
+    assert str(path) in out                                  # the node says where it writes
     with open(path, "rb") as f:
         reader = make_reader(f)
         assert reader.get_header().profile == "ros2"

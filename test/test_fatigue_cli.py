@@ -46,9 +46,13 @@ def test_csv_json_against_hand_computed_damage(tmp_path):
     res = run_cli(path, "--json")
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
-    assert list(doc) == ["points"] and len(doc["points"]) == 1
+    assert list(doc) == ["periodic", "t_cycle_s", "task_cycles", "transient_change", "warnings", "points"]
+    assert doc["periodic"] is False and doc["t_cycle_s"] is None and doc["warnings"] == []   # a CSV: history
+    assert len(doc["points"]) == 1
     p = doc["points"][0]
-    assert set(p) == {"name", "damage", "critical_angle_deg", "t_task_s", "lifetime_h", "cycles"}
+    assert set(p) == {"name", "material", "damage", "critical_angle_deg", "t_task_s", "lifetime_h", "cycles",
+                      "sigma_v_max_pa", "static"}
+    assert p["static"] == "ok" and p["sigma_v_max_pa"] == pytest.approx(3 ** 0.5 * 150e6, rel=1e-12)
     s355 = get_material("S355")                        # the default material
     d = _expected_torsion_damage(s355, 25, 150e6)
     assert p["name"] == "torsion"

@@ -121,14 +121,19 @@ def test_rejected_messages_never_touch_the_damage(block):
     assert _exact(core.results()) == _exact(clean.results()) == _exact(_reference(t_ns, sigma, tau))
 
 
-def test_a_restarted_run_starts_new_accumulators():
+def test_a_new_run_starts_with_its_run_info_not_with_a_stamp_going_back():
     t_ns, sigma, tau = _history(1200)
     again, s2, u2 = _history(500, seed=9)                              # the sim restarted at t = 1 s
     core = FatigueAnalysis(material="S355", miner=MINER)
     alone = FatigueAnalysis(material="S355", miner=MINER)
     for data in _messages(t_ns, sigma, tau):
         core.feed_message(data)
-    for data in _messages(again, s2, u2):
+    restarted = _messages(again, s2, u2)
+    with pytest.raises(ValueError, match="not after the last sample"):   # no run info: rejected
+        core.feed_message(restarted[0])
+    assert core.runs == 1 and core.samples == 1200
+    core.start_run("", POINTS)                                         # the run info of the restart
+    for data in restarted:
         core.feed_message(data)
         alone.feed_message(data)
     assert core.runs == 2 and core.samples == 1700
@@ -156,6 +161,9 @@ def test_checker_orders_columns_by_the_known_points_whatever_the_message_order()
 def test_service_life_decodes_once_and_rejects_like_before():
     t_ns, sigma, tau = _history(600)
     life = ServiceLife(material="S355", miner=MINER)
+    with pytest.raises(ValueError, match="before any run info"):     # its points come from the run info
+        life.feed_message(_messages(t_ns, sigma, tau)[0])
+    life.start_run("", POINTS)
     for k, data in enumerate(_messages(t_ns, sigma, tau)):
         life.feed_message(data)
         if k == 4:

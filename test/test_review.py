@@ -166,12 +166,13 @@ def test_time_series_carry_the_mcap_values_in_display_units(analytic, analytic_r
 
 def test_fatigue_panel_shows_the_closed_form_damage_of_a_fully_reversed_stress(analytic, analytic_rrd):
     """sigma = Sa sin(2 pi f t), tau = 0: tau_phi = -sigma sin(2 phi)/2 peaks at 45 deg with amplitude
-    Sa/2, Tresca gives sigma_a = Sa at sigma_m = 0, so sigma_D,a* = sigma_W; rainflow of N periods
-    starting and ending at 0 counts N - 1/2 cycles of that range (plus two damage-free half cycles),
-    so D = (N - 1/2) (Sa / sigma_W)^k / N_D and t_life = T / D (Miner original, eq. 5, 6, 8)."""
+    Sa/2, Tresca gives sigma_a = Sa at sigma_m = 0, so sigma_D,a* = sigma_W. The run is one task
+    cycle, so the panel shows its periodic steady state: the period closed on itself holds exactly
+    N full cycles of that range (a whole-history count would give N - 1/2), so
+    D = N (Sa / sigma_W)^k / N_D per task cycle (Miner original, eq. 5, 6, 8)."""
     mat = get_material("S355")
     n_cycles = F_HZ * T_S
-    damage = (n_cycles - 0.5) * (SA_PA / mat.sigma_W_pa) ** mat.k / mat.N_D
+    damage = n_cycles * (SA_PA / mat.sigma_W_pa) ** mat.k / mat.N_D
     _, _, static, _ = read_rrd(analytic_rrd[0])["run"]
     crit = static["/fatigue/damage_per_plane/critical"]
     assert crit["BarChart:abscissa"][0]["buffer"][0] in (45.0, 135.0)

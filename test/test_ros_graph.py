@@ -64,9 +64,10 @@ def live_run(tmp_path_factory):
             "logs": {p.name: p.log for p in (rec, fat, mon, sim)}}
 
 
-def offline(path):
-    """`flexrobot fatigue` on a file, as the user runs it (JSON output)."""
-    done = subprocess.run([sys.executable, "-m", "flexrobot_sim.cli", "fatigue", str(path), "--miner", MINER, "--json"],
+def offline(path, *extra):
+    """`flexrobot fatigue` on a file, as the user runs it (JSON output; a run MCAP: periodic by default)."""
+    done = subprocess.run([sys.executable, "-m", "flexrobot_sim.cli", "fatigue", str(path), "--miner", MINER, "--json",
+                           *extra],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     return {p["name"]: p for p in json.loads(done.stdout)["points"]}
@@ -143,11 +144,12 @@ def test_offline_equals_online(live_run, tmp_path):
         assert rel_close(v["t_task_s"], cli[p]["t_task_s"]) and rel_close(v["cycles"], cli[p]["cycles"])
         assert rel_close(v["lifetime_s"] / 3600, cli[p]["lifetime_h"])
 
-    # the monitor after one run holds exactly that damage
+    # the monitor after one run holds exactly the history's damage (`--no-periodic`)
+    history = offline(live_run["mcap"], "--no-periodic")
     life = ServiceLife(miner=MINER)
     life.restore(state_file.load_state(live_run["state"]))
     st = life.status()
-    assert rel_close(st["damage_max"], max(v["damage"] for v in cli.values()))
+    assert rel_close(st["damage_max"], max(v["damage"] for v in history.values()))
     assert st["runs"] == 1 and st["rejected"] == 0
 
     env = isolated_env()
@@ -172,10 +174,10 @@ def test_offline_equals_online(live_run, tmp_path):
         rep_sub = collect(node, topics.FATIGUE, JointTrajectory, replayed)
         played_n = len(played)
         rep = NodeProcess("fatigue_node", {"miner": MINER, "replay_file": str(live_run["mcap"]),
-                                           "publish_rate_hz": 5.0}, env, work, tag="replay")
-        with nodes_stopped(rep):
-            spin_until(ex, lambda: len(replayed) >= 2, 60, "the replayed result")
-            assert rep.stop() == 0, rep.log
+                                           "wait_for_subscribers": [f"{topics.FATIGUE}=1"]}, env, work, tag="replay")
+        with nodes_stopped(rep):                    # it publishes its result once we listen, then exits
+            assert rep.wait(120) == 0, rep.log
+            spin_until(ex, lambda: len(replayed) >= 1, 60, "the replayed result")
         node.destroy_subscription(rep_sub)
     assert "resumed from" in mon.log
     for out in (played[:played_n], replayed):

@@ -45,6 +45,25 @@ def stress_bytes(points, t, sigma, tau, names=None, values=None):
     return cdr.encode_trajectory(int(t[0]), names, t - t[0], positions=values)
 
 
+def announce_run(node, points, material="S355", readers=1):
+    """Publish a run description (the sim node's start run info) and wait for its acknowledgement:
+    a run starts only with one, and the monitor's points come from it."""
+    from rclpy.duration import Duration
+    from std_msgs.msg import String
+
+    from flexrobot_fatigue.nodes.common import run_info_qos
+
+    pub = node.create_publisher(String, topics.RUN_INFO, run_info_qos())
+    info = {"final": False, "run_id": "", "stress_points": list(points),
+            topics.META_POINTS: {p: material for p in points}}
+    deadline = time.monotonic() + 60
+    while pub.get_subscription_count() < readers and time.monotonic() < deadline:
+        time.sleep(0.05)
+    pub.publish(cdr.encode_string(json.dumps(info)))
+    assert pub.wait_for_all_acked(Duration(seconds=30))
+    return pub
+
+
 def test_malformed_stress_messages_are_rejected_damage_untouched(ros_env, tmp_path):
     """NaN, wrong value count, unknown channel: rejected with a warning by the fatigue node and the
     monitor; their outputs (fatigue, lifetime, diagnostics) are those of the good messages alone."""
@@ -89,6 +108,7 @@ def test_malformed_stress_messages_are_rejected_damage_untouched(ros_env, tmp_pa
         with nodes_stopped(fat, mon):
             spin_until(ex, lambda: pub.get_subscription_count() >= 2 and [s.get_publisher_count() for s in subs]
                        == [1, 1, 2], 60, "the fatigue node and monitor")
+            announce_run(node, points, readers=2)
             for data in (stress_bytes(points, t[good1], sigma[good1], tau[good1]), nan_msg, short_msg, unknown,
                          stress_bytes(points, t[good2], sigma[good2], tau[good2])):
                 pub.publish(data)
@@ -148,6 +168,7 @@ def test_monitor_state_survives_kill_9(ros_env, tmp_path):
                           ros_env, tmp_path, tag="monitor_a")
         with nodes_stopped(mon):
             spin_until(ex, lambda: pub.get_subscription_count() >= 1, 60, "the monitor")
+            info = announce_run(node, points)
             old_gids = {bytes(i.endpoint_gid) for i in node.get_subscriptions_info_by_topic(topics.STRESS)}
             sent = 0
             for k in range(0, 3000, 50):              # 60 messages at ~200 Hz, killed in the middle
@@ -169,8 +190,11 @@ def test_monitor_state_survives_kill_9(ros_env, tmp_path):
             acc.feed(t[:k] * 1e-9, sigma[:k, j], tau[:k, j])
             assert life.accs[p].to_state() == acc.to_state()
 
-        # restarted, it resumes the same run where the file left off and carries on
-        mon2 = NodeProcess("lifetime_monitor", {"material": "S355", "miner": MINER, "state_file": str(state)},
+        # restarted, it resumes the same run where the file left off and carries on (no run info
+        # this time: a latched one would start a new run; the stresses wait run_info_timeout_s)
+        node.destroy_publisher(info)
+        mon2 = NodeProcess("lifetime_monitor", {"material": "S355", "miner": MINER, "state_file": str(state),
+                                                "run_info_timeout_s": 0.5},
                            ros_env, tmp_path, tag="monitor_b")
         with nodes_stopped(mon2):
             def restarted_matched():   # the killed reader lingers in DDS until its lease expires
@@ -228,7 +252,8 @@ def test_launch_runs_the_graph_and_stops_when_the_sim_finishes(ros_env, tmp_path
     batches = -(-samples // streams.DEFAULT_BATCH)          # nodes.yaml keeps the default batch size
     assert samples > 3000 and len(msgs[topics.STRESS]) == batches       # the whole 3.17 s cycle at 1 kHz
     assert n_messages >= 10 * batches                       # per batch: 7 trajectories, 2 joint states, /clock
-    state = state_file.load_state(tmp_path / "lifetime_state.json")      # nodes.yaml: relative to the cwd
+    assert not (tmp_path / "lifetime_state.json").exists()              # nothing lands in the cwd
+    state = state_file.load_state(tmp_path / "data" / "lifetime_state.json")   # launch: the data dir
     assert state["samples"] == samples                                   # the monitor saw every sample
 
 

@@ -105,7 +105,9 @@ def test_cli_modes():
 def test_motor_torque_saturates():
     spec = short_robot().spec
     spec = __import__("copy").deepcopy(spec)
-    spec["joints"][1]["gearbox"]["torque_max"] = 40.0      # below the shoulder's holding torque
+    # above the shoulder's 67.8 N m holding torque at the start (below it the run is refused),
+    # below the 87.5 N m peak the motion needs
+    spec["joints"][1]["gearbox"]["torque_max"] = 72.0
     r = simulate(parse_robot(spec))
-    assert np.abs(r.tau_motor_nm[:, 1]).max() == pytest.approx(40.0, rel=0, abs=1e-12)
-    assert r.J_osc_m > simulate(short_robot()).J_osc_m     # the weak motor cannot hold the arm
+    assert np.abs(r.tau_motor_nm[:, 1]).max() == pytest.approx(72.0, rel=0, abs=1e-12)
+    assert r.J_osc_m > simulate(short_robot()).J_osc_m     # the weak motor lags the motion

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 import yaml
 
-from flexrobot_fatigue.lifetime import analyse_point
 from flexrobot_fatigue.material import get_material
 from flexrobot_sim.cli import main
 from flexrobot_sim.robot import load_robot
@@ -173,12 +172,17 @@ def test_default_mass_criterion_is_closed_form(default_study):
 
 
 def test_default_candidate_lifetime_matches_a_direct_analysis(default_study):
-    """The shortest-lived candidate's lifetime equals Algorithm 2 on a fresh simulation of it."""
+    """The shortest-lived candidate's lifetime equals Algorithm 2 on a fresh simulation of it: the
+    last of 1 + DEFAULT_WARMUP_CYCLES task cycles as the periodic steady state."""
+    from flexrobot_fatigue.periodic import analyse_period, last_cycle
+    from flexrobot_sim.study.spec import DEFAULT_WARMUP_CYCLES
+
     out, rows, _ = default_study
     cand = min((r for r in rows if r["pareto"] == "1"), key=lambda r: float(r["lifetime_h"]))
-    res = simulate(load_robot(None, {K1: float(cand[K1]), K2: float(cand[K2])}))
-    lives = [analyse_point(res.t_s, res.sigma_pa[:, j], res.tau_pa[:, j],
-                           get_material(res.point_materials[p])).lifetime_s
+    res = simulate(load_robot(None, {K1: float(cand[K1]), K2: float(cand[K2])}), cycles=1 + DEFAULT_WARMUP_CYCLES)
+    idx, t_cycle = last_cycle(res.t_s, res.cycle_end_s)
+    lives = [analyse_period(res.sigma_pa[idx, j], res.tau_pa[idx, j], get_material(res.point_materials[p]),
+                            t_cycle_s=t_cycle).lifetime_s
              for j, p in enumerate(res.stress_point_names)]
     if math.isinf(min(lives)):
         assert cand["lifetime_h"] == "inf"

@@ -135,6 +135,8 @@ def test_constraint_must_be_boolean():
     (lambda s: s["parameters"][0].update(unit="furlong"), "unknown display unit"),
     (lambda s: s.update(fatigue={"required_life_h": -1}), "required_life_h"),
     (lambda s: s.update(simulate={"cycles": 1.5}), "cycles"),
+    (lambda s: s.update(simulate={"warmup_cycles": -1}), "warmup_cycles must be 0 or more"),
+    (lambda s: s.update(simulate={"warmup_cycles": 0.5}), "warmup_cycles must be an integer"),
     (lambda s: s["parameters"][0].update(values=[0.001, None]), "number, a string"),
     (lambda s: s.update(robot="no/such/robot.yaml"), "no such file"),
 ])
@@ -192,3 +194,13 @@ def test_vector_and_string_axes():
     over = spec.overrides(configs[1].params)
     assert over == {"joints.2.housing.cog": [0.05, 0, 0], "links.1.material": "S355"}
     assert isinstance(over["joints.2.housing.cog"], list)
+
+
+def test_warmup_cycles_default_and_setting():
+    """The study simulates warm-up cycles before those it analyses (periodic steady state)."""
+    from flexrobot_sim.study.spec import DEFAULT_WARMUP_CYCLES
+
+    assert parse_study(study_dict()).warmup_cycles == DEFAULT_WARMUP_CYCLES == 2
+    d = study_dict()
+    d["study"]["simulate"] = {"warmup_cycles": 0}
+    assert parse_study(d).warmup_cycles == 0

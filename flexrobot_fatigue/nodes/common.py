@@ -78,13 +78,82 @@ def use_fastdds_profile() -> None:
     os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
 
 
+def params_files(args) -> list[str]:
+    """The --params-file arguments inside the --ros-args sections of a command line."""
+    out, in_ros = [], False
+    for i, a in enumerate(args):
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file" and i + 1 < len(args):
+            out.append(args[i + 1])
+    return out
+
+
+def check_params_file(path: str) -> None:
+    """A --params-file as rcl needs it (checked before rcl reads it, which has no size limit and
+    reports errors as tracebacks): a regular YAML file of bounded size mapping node names to
+    their parameters; UserError naming it otherwise."""
+    from flexrobot_fatigue.yaml_file import read_yaml
+
+    doc = read_yaml(path, "parameter")
+    if not isinstance(doc, dict):
+        raise UserError(f"parameter file {path!r} must map node names to ros__parameters")
+
+
+def _rcl_message(exc) -> str:
+    """rcl's error text without its source locations (', at /project/src/...:123')."""
+    import re
+
+    return re.sub(r",? at /\S+:\d+", "", str(exc)).replace("failed to initialize rcl: ", "").strip()
+
+
 def init(args=None):
-    """rclpy.init without rclpy's signal handlers: the nodes own SIGINT/SIGTERM (StopFlag)."""
+    """rclpy.init without rclpy's signal handlers: the nodes own SIGINT/SIGTERM (StopFlag).
+    The --params-file arguments are checked first (check_params_file); any other argument rcl
+    refuses is a UserError too."""
+    import sys
+
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    for path in params_files(list(sys.argv if args is None else args)):
+        check_params_file(path)
     use_fastdds_profile()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    with _StderrHeld() as held:
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as exc:        # (rclpy's RCLError): a malformed -p, --remap, ...
+            held.drop = True               # (rcl's own "Failed to parse global arguments" line)
+            raise UserError(f"bad ROS arguments: {_rcl_message(exc)}") from None
+
+
+class _StderrHeld:
+    """Holds what C code writes to file descriptor 2 meanwhile and writes it out at the end,
+    unless `drop` was set: rcl logs a second, vaguer line for an argument rclpy then reports."""
+
+    def __enter__(self):
+        import os
+        import tempfile
+
+        self.drop = False
+        self._tmp = tempfile.TemporaryFile()
+        self._saved = os.dup(2)
+        os.dup2(self._tmp.fileno(), 2)
+        return self
+
+    def __exit__(self, *exc):
+        import os
+
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._tmp.seek(0)
+        text = self._tmp.read()
+        self._tmp.close()
+        if text and not self.drop:
+            os.write(2, text)
+        return False
 
 
 def make_executor(node, *, events: bool = True):
@@ -252,18 +321,26 @@ def wait_acked(publishers: dict, timeout_s: float = 2.0, *, log=None, stop: Stop
 def run_node(name: str, body, args=None, *, failures: tuple = (), failure_prefix: str = "failed") -> int:
     """main() of every flexrobot node: rclpy up (common.init), a StopFlag, the node and its
     executor (make_executor), body(node, executor, stop), then executor, node and rclpy down.
-    Exit code 0; 2 after a UserError (logged); 1 after one of `failures` (logged as
+    Exit code 0; 2 after a UserError or a bad ROS argument or parameter (one error line, also
+    before the node exists); 1 after one of `failures` (logged as
     '<failure_prefix>: <error>'); a second Ctrl-C (KeyboardInterrupt) ends quietly with 0."""
     import rclpy
+    import rclpy.logging
+    from rclpy.exceptions import ParameterException
 
-    init(args)
-    stop = StopFlag()
-    node = rclpy.create_node(name)
+    try:
+        init(args)
+        stop = StopFlag()
+        node = rclpy.create_node(name)
+    except (UserError, ValueError, RuntimeError, ParameterException) as exc:   # (rcl: bad names, remaps)
+        rclpy.logging.get_logger(name).error(str(exc))
+        rclpy.try_shutdown()
+        return 2
     executor = make_executor(node)
     code = 0
     try:
         body(node, executor, stop)
-    except UserError as exc:
+    except (UserError, ParameterException) as exc:     # (a parameter declared without param())
         node.get_logger().error(str(exc))
         code = 2
     except failures as exc:
@@ -293,8 +370,12 @@ def serve_until_stopped(node, executor, stop: StopFlag, work: WorkCounter, *, jo
 def delivery_params(node) -> tuple[dict[str, int], float, float]:
     """The publishing nodes' start/end parameters: (wait_for_subscribers as {topic: count},
     wait_timeout_s, ack_timeout_s)."""
-    wait = parse_wait_spec(string_array_param(
-        node, "wait_for_subscribers", [], "start when these topics have subscribers: '<topic>=<count>'"))
+    entries = string_array_param(node, "wait_for_subscribers", [],
+                                 "start when these topics have subscribers: '<topic>=<count>'")
+    try:
+        wait = parse_wait_spec(entries)
+    except ValueError as exc:
+        raise UserError(f"{node.get_name()} parameter wait_for_subscribers: {exc}") from None
     wait_timeout_s = float(param(node, "wait_timeout_s", 30.0, "give up waiting for subscribers after, s"))
     ack_timeout_s = float(param(node, "ack_timeout_s", 30.0, "at the end, wait this long for acknowledgements"))
     return wait, wait_timeout_s, ack_timeout_s
@@ -303,10 +384,8 @@ def delivery_params(node) -> tuple[dict[str, int], float, float]:
 def analysis_params(node) -> dict:
     """The fatigue-analysis parameters of the fatigue node and the lifetime monitor, as keyword
     arguments (material, angles_deg, haigh, miner, materials_path) of their cores."""
-    from rclpy.parameter import Parameter
-
     material = param(node, "material", "", "material for every point ('' = from the run info)")
-    angles = node.declare_parameter("angles_deg", Parameter.Type.DOUBLE_ARRAY).value
+    angles = double_array_param(node, "angles_deg", "cutting-plane angles, deg ([] = the default set)")
     haigh = param(node, "haigh", "fkm", "Haigh diagram: fkm or goodman")
     miner = param(node, "miner", "original", "Miner rule: original, elementary or haibach")
     materials_path = param(node, "materials_file", "", "materials YAML ('' = the shipped config/materials.yaml)")
@@ -338,11 +417,131 @@ def load_kernels(materials: dict) -> None:
     load(materials.get(DEFAULT_MATERIAL) or next(iter(materials.values())))
 
 
-def param(node, name: str, default, description: str = ""):
-    """Declare a parameter with a default and a description, return its value."""
-    from rcl_interfaces.msg import ParameterDescriptor
+# --- parameters -------------------------------------------------------------------------------
 
-    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+# The allowed values of every node parameter that has a limit, by name (one meaning per name in
+# all nodes): ("min", x) value >= x, ("above", x) value > x, ("choices", (...)). param() checks
+# them (keyword arguments of param() take precedence), so a node cannot start with a value its
+# code would misread. Floats must also be finite.
+PARAM_LIMITS = {
+    # sim_node
+    "rate_hz": ("above", 0.0), "real_time_factor": ("min", 0.0), "cycles": ("min", 0),
+    "batch_size": ("min", 1), "chunk_s": ("above", 0.0),
+    # publishing nodes (delivery_params)
+    "wait_timeout_s": ("min", 0.0), "ack_timeout_s": ("min", 0.0),
+    # recorder_node
+    "chunk_size": ("min", 1), "flush_interval_s": ("min", 0.0),
+    # player_node
+    "rate": ("min", 0.0), "clock_period_s": ("above", 0.0),
+    # fatigue_node, lifetime_monitor
+    "publish_rate_hz": ("min", 0.0), "warn_consumed": ("min", 0.0), "error_consumed": ("above", 0.0),
+    "design_life_s": ("min", 0.0), "run_info_timeout_s": ("min", 0.0), "feed_block_samples": ("min", 1),
+    "max_update_s": ("above", 0.0),
+}   # (names checked where they are used: log_time in recorder_node, compression in bag.Ros2McapWriter,
+    # haigh/miner/material in checked_analysis)
+
+_KINDS = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+
+
+def _kind(value) -> str:
+    return _KINDS.get(type(value), type(value).__name__)
+
+
+def _limit_text(limit) -> str:
+    if limit is None:
+        return ""
+    how, x = limit
+    if how == "choices":
+        return f" ({' or '.join(repr(c) for c in x)})"
+    return f" {'>=' if how == 'min' else '>'} {x:g}"
+
+
+def checked_param_value(node_name: str, name: str, value, default, limit=None, note: str = ""):
+    """A parameter value checked against the type of its default and its limit (see
+    PARAM_LIMITS); an integer is accepted for a float parameter. UserError naming the parameter,
+    the value and what is allowed otherwise."""
+    want = type(default)
+    if want is float and type(value) is int:
+        value = float(value)
+    allowed = f"{_KINDS.get(want, want.__name__)}{_limit_text(limit)}{f' ({note})' if note else ''}"
+    ok = type(value) is want
+    if ok and want is float and not math.isfinite(value):
+        ok = False
+    if ok and limit is not None:
+        how, x = limit
+        ok = value in x if how == "choices" else (value >= x if how == "min" else value > x)
+    if not ok:
+        what = "is out of range" if type(value) is want else f"({_kind(value)}) has the wrong type"
+        raise UserError(f"{node_name} parameter {name} = {value!r} {what}: must be {allowed}")
+    return value
+
+
+def _override(node, name: str):
+    """The value given for `name` on the command line or in a --params-file, or None."""
+    given = getattr(node, "_parameter_overrides", {}).get(name)    # (rclpy keeps no public accessor)
+    return None if given is None else given.value
+
+
+def param(node, name: str, default, description: str = "", *, minimum=None, above=None, choices=None,
+          note: str = ""):
+    """Declare a parameter with a default and a description, return its value, checked
+    (checked_param_value) against minimum / above / choices if given, else PARAM_LIMITS[name]:
+    a wrong type (e.g. cycles:=abc) or a value out of range is a UserError, never rclpy's
+    InvalidParameterTypeException."""
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    if minimum is not None:
+        limit = ("min", minimum)
+    elif above is not None:
+        limit = ("above", above)
+    elif choices is not None:
+        limit = ("choices", tuple(choices))
+    else:
+        limit = PARAM_LIMITS.get(name)
+    given = _override(node, name)
+    value = default if given is None else given
+    value = checked_param_value(node.get_name(), name, value, default, limit, note)
+    try:
+        return node.declare_parameter(name, value, ParameterDescriptor(description=description),
+                                      ignore_override=True).value
+    except InvalidParameterTypeException as exc:
+        raise UserError(f"{node.get_name()} parameter {name}: {exc}") from None
+
+
+def _array_param(node, name: str, ptype, convert, what: str, description: str):
+    """An array parameter of type ptype declared without a default (value [] unless set); the
+    given value converted item by item (convert), UserError naming a wrong one."""
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterTypeException
+    given = _override(node, name)
+    desc = ParameterDescriptor(description=description)
+    if given is None:
+        return list(node.declare_parameter(name, ptype, desc).value or [])
+    items = given if isinstance(given, (list, tuple)) or hasattr(given, "tolist") else None
+    try:
+        if items is None:
+            raise TypeError
+        values = [convert(v) for v in list(items)]
+    except (TypeError, ValueError):
+        raise UserError(f"{node.get_name()} parameter {name} = {given!r} has the wrong type: must be {what}") from None
+    try:
+        declared = node.declare_parameter(name, values if values else ptype, desc, ignore_override=True)
+        return list(declared.value or [])
+    except InvalidParameterTypeException as exc:
+        raise UserError(f"{node.get_name()} parameter {name}: {exc}") from None
+
+
+def _as_str(v) -> str:
+    if not isinstance(v, str):
+        raise TypeError
+    return v
+
+
+def _as_float(v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise TypeError
+    return float(v)
 
 
 def string_array_param(node, name: str, default: list[str], description: str = "") -> list[str]:
@@ -351,12 +550,20 @@ def string_array_param(node, name: str, default: list[str], description: str = "
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.parameter import Parameter
 
-    desc = ParameterDescriptor(description=description)
-    if default:
-        value = node.declare_parameter(name, [str(v) for v in default], desc).value
+    if default and _override(node, name) is None:
+        value = node.declare_parameter(name, [str(v) for v in default],
+                                       ParameterDescriptor(description=description)).value
     else:
-        value = node.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc).value
+        value = _array_param(node, name, Parameter.Type.STRING_ARRAY, _as_str, "a list of strings", description)
     return [str(v) for v in (value or []) if str(v) != ""]
+
+
+def double_array_param(node, name: str, description: str = "") -> list[float]:
+    """A list-of-numbers parameter (integers accepted), [] unless set; finite values only."""
+    from rclpy.parameter import Parameter
+
+    return [float(v) for v in _array_param(node, name, Parameter.Type.DOUBLE_ARRAY, _as_float,
+                                           "a list of finite numbers", description)]
 
 
 def parse_wait_spec(entries) -> dict[str, int]:
@@ -365,7 +572,7 @@ def parse_wait_spec(entries) -> dict[str, int]:
     for e in entries:
         topic, sep, count = str(e).rpartition("=")
         if not sep or not topic or not count.strip().isdigit():
-            raise ValueError(f"bad wait_for_subscribers entry {e!r} (expected '<topic>=<count>')")
+            raise ValueError(f"bad entry {e!r} (expected '<topic>=<count>')")
         out[topic.strip()] = int(count)
     return out
 
@@ -378,7 +585,8 @@ def wait_for_subscribers(node, executor, publishers: dict, wanted: dict[str, int
         return True
     unknown = [t for t in wanted if t not in publishers]
     if unknown:
-        raise ValueError(f"wait_for_subscribers names topics this node does not publish: {unknown}")
+        raise UserError(f"{node.get_name()} parameter wait_for_subscribers names topics it does not publish: "
+                        f"{unknown} (it publishes {sorted(publishers)})")
     deadline = time.monotonic() + timeout_s
     while not stop.requested:
         missing = {t: (publishers[t].get_subscription_count(), n) for t, n in wanted.items()
@@ -420,24 +628,29 @@ class StressChecker:
     any damage state.
 
     Rejects, with a reason: channel names that are not <point>.sigma/<point>.tau pairs, points
-    other than the known ones, a value count per sample other than the channel count, non-finite
-    values, times not increasing. The first accepted message (or set_points) fixes the point
-    list; later messages may order the channels differently.
+    other than the known ones, a run id (header.frame_id, when not empty) other than the
+    current run's, a value count per sample other than the channel count, non-finite values,
+    times not increasing (within the message and after the run's last sample). set_points (from
+    the run info) fixes the point list; with adopt_points the first accepted message may fix it
+    instead, without, a message before set_points is rejected (the lifetime monitor: one stray
+    message must not decide which points a service life has). Later messages may order the
+    channels differently.
     """
 
-    def __init__(self, points=None):
+    def __init__(self, points=None, *, adopt_points: bool = True):
         self.points: list[str] | None = list(points) if points else None
+        self.adopt_points = adopt_points
         # names of accepted messages -> their sigma and tau columns in self.points order: a
         # stream repeats its names, so their checks run once
         self._columns: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}
 
     def set_points(self, points) -> None:
-        self.points = list(points)
+        self.points = list(points) if points else None
         self._columns.clear()
 
-    def check(self, msg: cdr.Trajectory, last_t_ns: int | None = None) -> StressBatch:
+    def check(self, msg: cdr.Trajectory, last_t_ns: int | None = None, run_id: str | None = None) -> StressBatch:
         """StressBatch of a decoded message or ValueError naming what is wrong (in the order
-        the checks are listed above, names first)."""
+        the checks are listed above, names first). run_id: the current run's id (None: any)."""
         names = msg.joint_names
         key = tuple(names)
         columns = self._columns.get(key)
@@ -445,6 +658,11 @@ class StressChecker:
             points, s_idx, t_idx = topics.split_stress_channels(names)   # ValueError: unknown channel
             if len(set(names)) != len(names):
                 raise ValueError("stress message repeats a channel name")
+            if self.points is None and not self.adopt_points:
+                raise ValueError(f"stress message before any run info: its points {points} are not known "
+                                 f"stress points of this service life")
+        if msg.frame_id and run_id is not None and msg.frame_id != run_id:
+            raise ValueError(f"stress message of run {msg.frame_id!r}, not of the current run {run_id or '(no id)'!r}")
         n = msg.offsets_ns.size
         if n == 0:
             raise ValueError("stress message without samples")
@@ -483,11 +701,16 @@ class StressChecker:
 
 class StressInput:
     """The stress input of the analysing nodes (fatigue node, lifetime monitor): raw STRESS
-    messages that arrive before core.ready (point materials unknown) wait, up to
-    run_info_timeout_s (then the default material is used); the others go to
-    core.feed_message, whose ValueError/UserError rejects a message (counted in core.rejected,
-    logged, damage untouched); fed() runs after each accepted one. After `closing` is set,
-    arriving messages are ignored."""
+    messages that arrive before core.ready (no run info yet) wait, up to run_info_timeout_s
+    (then the default material is used); the others go to core.feed_message, whose
+    ValueError/UserError rejects a message (counted in core.rejected, logged, damage untouched);
+    fed() runs after each accepted one. After `closing` is set, arriving messages are ignored.
+
+    The run protocol (README, topic contract): a run starts only with a RUN_INFO message
+    (take_run_info calls core.start_run), never because a stamp went back; the core's
+    feed_message rejects messages of another run id and stamps not after the run's last sample.
+    The core has: ready, accs, run_id (None = no run announced), point_materials, rejected,
+    start_run(run_id, points), feed_message(data)."""
 
     def __init__(self, core, log, work: WorkCounter, run_info_timeout_s: float, fed):
         self.core, self.log, self.work, self.fed = core, log, work, fed
@@ -495,11 +718,14 @@ class StressInput:
         self.waiting: list = []                     # raw stress messages before the materials are known
         self.waiting_since = None
         self.closing = False
+        self.received = 0                           # stress messages that arrived
+        self.run_infos = 0                          # run descriptions that arrived
 
     def on_stress(self, data) -> None:
         if self.closing:
             return
         self.work.tick()
+        self.received += 1
         if not self.core.ready:
             self.waiting.append(data)
             self.waiting_since = self.waiting_since or time.monotonic()
@@ -522,15 +748,37 @@ class StressInput:
             self.feed(data)
 
     def take_run_info(self, msg) -> dict | None:
-        """A RUN_INFO message: its point materials go to the core; the parsed info, or None
-        (after a warning) when it is not a run description. The caller then flush()es."""
+        """A RUN_INFO message: a start description (final false) always starts a new run, even
+        with the current id (a file replayed twice is two runs); an end description (final
+        true) closes the current run when its id is the current one (or the current run has
+        none yet: it gets this id), else it starts a run too. The parsed info with
+        info["new_run"], or None (after a warning) when it is not a run description. The caller
+        then flush()es."""
         self.work.tick()
         try:
             info = parse_run_info(msg.data)
         except ValueError as exc:
             self.log.warning(f"ignoring run info: {exc}")
             return None
-        self.core.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
+        self.run_infos += 1
+        run_id, core = info["run_id"], self.core
+        current = core.run_id
+        new = not info.get("final") or (current is None and not core.accs) or (current is not None and run_id != current)
+        before = core.point_materials
+        if new or before is None:
+            core.point_materials = {str(k): str(v) for k, v in info[topics.META_POINTS].items()}
+        if new:
+            points = info.get("stress_points") or list(info[topics.META_POINTS])
+            try:
+                core.start_run(run_id, points)
+            except UserError as exc:                 # (e.g. a material this node does not know)
+                core.point_materials = before
+                self.log.warning(f"ignoring run info: {exc}")
+                return None
+            self.log.info(f"run {run_id or '(no id)'} started: {len(points)} stress points")
+        elif current is None:
+            core.run_id = run_id
+        info["new_run"] = new
         return info
 
     def check_timeout(self) -> None:
@@ -553,6 +801,13 @@ def parse_run_info(text: str) -> dict:
         raise ValueError(f"run info is not JSON: {exc}") from None
     if not isinstance(info, dict) or not isinstance(info.get(topics.META_POINTS), dict):
         raise ValueError("run info lacks the point materials")
+    run_id = info.get("run_id", "")             # ("" in recordings made before run ids)
+    if not isinstance(run_id, str):
+        raise ValueError(f"run info has a run_id that is not a string: {run_id!r}")
+    points = info.get("stress_points")
+    if points is not None and (not isinstance(points, list) or not all(isinstance(x, str) for x in points)):
+        raise ValueError("run info has stress_points that are not a list of names")
+    info["run_id"] = run_id
     return info
 
 

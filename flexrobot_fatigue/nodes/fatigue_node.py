@@ -10,7 +10,11 @@ lifetime, analysed duration and cycle count:
     analysed history, or, with design_life_s > 0, design_life_s / lifetime_s (the fraction of the
     fatigue life a design life at this duty would consume).
 Both are published at publish_rate_hz (wall clock, when there is new data) and at the end of
-every task cycle (topics.TASK_CYCLE), once the cycle's last sample has been analysed.
+every task cycle (topics.TASK_CYCLE), once the cycle's last sample has been analysed. From the
+first completed task cycle on, the published estimate is the periodic steady state of the last
+completed cycle (flexrobot_fatigue.periodic: damage per cycle, t_task_s = t_cycle, lifetime =
+t_cycle / D_cycle), as `flexrobot fatigue` gives for a run that marks its cycles; before it, the
+whole history so far. The lifetime monitor, not this node, accumulates the true service history.
 
 Materials per point come from the run description (topics.RUN_INFO) unless the parameter
 material names one for all; stresses wait for it up to run_info_timeout_s, then the default
@@ -19,9 +23,13 @@ material is used, as `flexrobot fatigue` does for an MCAP without point material
 With replay_file set, the stresses come from that MCAP (replay.read_stress_series) instead of the
 topic and the same outputs are published (the final result, at publish_rate_hz).
 
-Malformed stress messages (undecodable, unknown channel, wrong value count, NaN or inf, times
-not increasing) are rejected with a warning on arrival; the damage state is untouched. A message
-starting at or before the first sample of the run starts a new run (the sim was restarted).
+With replay_file set, the node exits (code 0) once the file's result is published, logging it.
+
+Runs (README, topic contract): a run starts with a RUN_INFO start description (the node then
+analyses that run from scratch), never because a stamp went back. Malformed stress messages
+(undecodable, unknown channel, wrong value count, NaN or inf, a run id in header.frame_id other
+than the current run's, times not after the run's last sample) are rejected with a warning on
+arrival and counted; the damage state is untouched.
 Accepted samples are fed to the accumulators in blocks of feed_block_samples (an accumulator's
 cost per call is mostly fixed) and always before an output is computed; as any split gives the
 same damage bit for bit, the outputs do not depend on it.
@@ -51,6 +59,7 @@ class FatigueAnalysis:
         self.point_materials: dict[str, str] | None = None
         self.checker = common.StressChecker()
         self.accs: dict = {}
+        self.run_id: str | None = None                # the current run's id (None: no run info yet)
         # accepted samples not yet fed: (t_s, sigma, tau) chunks, columns in _pending_points order
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending_points: list[str] = []
@@ -63,11 +72,17 @@ class FatigueAnalysis:
         self.messages = 0
         self.rejected = 0
         self.runs = 0
+        from flexrobot_fatigue.periodic import PeriodicEstimate
+
+        # the published estimate: the last completed task cycle as the periodic steady state
+        self.periodic = PeriodicEstimate(angles_deg=self.angles_deg, haigh=haigh, miner=miner)
 
     @property
     def ready(self) -> bool:
-        """Materials known (parameter or run info)."""
-        return bool(self.material) or self.point_materials is not None
+        """A run described (run info) or given up waiting for one (point_materials set): stresses
+        wait for their run's description even with the material parameter, so a run's first
+        messages cannot land in the previous run."""
+        return self.point_materials is not None
 
     def material_for(self, point: str):
         from flexrobot_fatigue.material import DEFAULT_MATERIAL
@@ -89,14 +104,24 @@ class FatigueAnalysis:
         self.last_t_ns = None
         self._last_t_s = None
         self.runs += 1
+        self.periodic.reset()
+
+    def start_run(self, run_id: str, points) -> None:
+        """A run description arrived (common.StressInput.take_run_info): analyse a new run of
+        these points from scratch."""
+        self._new_run(list(points))                   # (UserError before any change: unknown material)
+        self.checker.set_points(points)
+        self.run_id = run_id
 
     def feed_message(self, data) -> int:
-        """Check and feed one raw STRESS message; returns samples fed, ValueError if rejected."""
+        """Check and feed one raw STRESS message; returns samples fed, ValueError if rejected
+        (another run's id, a stamp not after the run's last sample, a malformed message)."""
         msg = common.decode_stress(data)
-        new_run = self.run_start_ns is not None and msg.offsets_ns.size and msg.t_ns[0] <= self.run_start_ns
-        batch = self.checker.check(msg, None if new_run else self.last_t_ns)
-        if not self.accs or new_run:
+        batch = self.checker.check(msg, self.last_t_ns, self.run_id)
+        if not self.accs:                         # (no run info came: the first message's points)
             self._new_run(batch.points)
+        if self.run_id is None and msg.frame_id:  # (nor an id: the first message's)
+            self.run_id = msg.frame_id
         self.feed(batch.points, batch.t_ns, batch.sigma_pa, batch.tau_pa)
         return batch.t_ns.size
 
@@ -114,6 +139,7 @@ class FatigueAnalysis:
             self._pending_points = list(points)
         self._pending.append((t_s, sigma_pa, tau_pa))
         self._pending_samples += t_s.size
+        self.periodic.feed(points, t_s, sigma_pa, tau_pa)
         self._last_t_s = float(t_s[-1])
         if self.run_start_ns is None:
             self.run_start_ns = int(t_ns[0])
@@ -140,6 +166,17 @@ class FatigueAnalysis:
         """Every point's result over all samples accepted so far."""
         self.flush()
         return {p: acc.result() for p, acc in self.accs.items()}
+
+    def close_cycle(self, end_ns: int) -> dict:
+        """The task cycle ending at end_ns is complete (its samples fed): its damage per cycle
+        becomes the estimate (periodic.PeriodicEstimate); returns it ({}: too short to count)."""
+        return self.periodic.cycle_end(end_ns * 1e-9, self.material_for)
+
+    def estimate(self) -> dict:
+        """What the node publishes: the periodic steady state of the last completed task cycle
+        (damage per cycle, t_task_s = t_cycle, lifetime = t_cycle / D_cycle), before the first
+        cycle end the whole history so far."""
+        return dict(self.periodic.results) if self.periodic.results else self.results()
 
     @staticmethod
     def consumed(result, design_life_s: float) -> float:
@@ -168,6 +205,8 @@ class FatigueNode:
         self.design_life_s = float(p(node, "design_life_s", 0.0,
                                      "> 0: consumed life = design_life_s / lifetime_s instead of the damage"))
         self.replay_file = p(node, "replay_file", "", "read the stresses from this MCAP instead of the topic")
+        # (replay_file only: hold the result until its consumers are matched, '<topic>=<count>')
+        self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
         self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
@@ -194,6 +233,8 @@ class FatigueNode:
             node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, common.stream_qos(), raw=True)
             node.create_subscription(Header, topics.TASK_CYCLE, self._on_cycle, common.stream_qos(), raw=True)
             node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
+            self.log.info(f"listening on {topics.STRESS}, {topics.TASK_CYCLE} and {topics.RUN_INFO}; publishing "
+                          f"{topics.FATIGUE} and {topics.DIAGNOSTICS}")
         self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
 
     # -- inputs --------------------------------------------------------------------------------
@@ -207,19 +248,21 @@ class FatigueNode:
         t_s = series.t_s
         for j, p in enumerate(series.point_names):      # the exact times the replay reader computed
             self.core.accs[p].feed(t_s, series.sigma_pa[:, j], series.tau_pa[:, j])
+        self.core.periodic.feed(series.point_names, t_s, series.sigma_pa, series.tau_pa)
+        for end_s in series.cycle_end_s if series.cycle_end_s is not None else ():
+            self.core.periodic.cycle_end(float(end_s), self.core.material_for)
         self.core.run_start_ns, self.core.last_t_ns = int(t_ns[0]), int(t_ns[-1])
         self.core.samples, self.core.messages = t_s.size, series.messages_read
         self.log.info(f"replayed {series.messages_read} stress messages ({series.duration_s:.3f} s) "
                       f"from {self.replay_file}")
-        self.dirty = True
-        self.publish()
+        self.dirty = True                              # (finish() publishes the result)
 
     def _on_run_info(self, msg) -> None:
         info = self.input.take_run_info(msg)
         if info is None:
             return
-        if self.core.checker.points is None and info.get("stress_points"):
-            self.core.checker.set_points(info["stress_points"])
+        if info["new_run"]:
+            self.cycle_ends.clear()                   # (the previous run's, not yet reached)
         self.input.flush()
         if info.get("final"):
             self.publish()
@@ -242,6 +285,7 @@ class FatigueNode:
         last = self.core.last_t_ns
         while self.cycle_ends and last is not None and last >= self.cycle_ends[0][0] - self.core.dt_ns // 2:
             end_ns, index = self.cycle_ends.pop(0)
+            self.core.close_cycle(end_ns)
             results = self.publish()
             self.log.info(f"task cycle {index} ended at t = {end_ns / 1e9:.3f} s: " + self._summary(results))
 
@@ -252,7 +296,7 @@ class FatigueNode:
 
     # -- outputs -------------------------------------------------------------------------------
     def _summary(self, results=None) -> str:
-        res = self.core.results() if results is None else results
+        res = self.core.estimate() if results is None else results
         return ", ".join(f"{p}: D = {r.damage:.4g}, life {r.lifetime_s / 3600:.4g} h" for p, r in res.items())
 
     def publish(self) -> dict:
@@ -261,13 +305,15 @@ class FatigueNode:
             return {}
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-        results = self.core.results()
+        results = self.core.estimate()
+        history = self.core.results() if self.core.periodic.results else results
         self.pub_fatigue.publish(self.core.fatigue_bytes(results))
         arr = DiagnosticArray()
         sec, nsec = cdr.split_ns(self.core.last_t_ns or 0)
         arr.header.stamp.sec, arr.header.stamp.nanosec = sec, nsec
         for p, r in results.items():
-            consumed = self.core.consumed(r, self.design_life_s)
+            # consumed: the steady-state lifetime against the design life, or the history's damage
+            consumed = self.core.consumed(r if self.design_life_s > 0 else history[p], self.design_life_s)
             level = common.level_for(consumed, self.warn, self.error)
             life_h = r.lifetime_s / 3600.0
             st = DiagnosticStatus(level=bytes([level]), name=f"flexrobot/fatigue/{p}", hardware_id=self.hardware_id)
@@ -287,18 +333,28 @@ class FatigueNode:
         if self.input.waiting:
             self.core.point_materials = self.core.point_materials or {}
             self.input.flush()
+        if self.replay_file:
+            received = f"replayed {self.core.messages} stress messages from {self.replay_file}"
+        else:
+            received = (f"received {self.input.received} stress messages ({self.core.rejected} rejected) and "
+                        f"{self.input.run_infos} run descriptions; run {self.core.run_id or '(no id)'}")
         if self.core.accs:
             self.publish()
-            self.log.info(f"final ({self.core.samples} samples, {self.core.rejected} rejected messages): "
-                          + self._summary())
+            self.log.info(f"final ({received}, {self.core.samples} samples analysed): " + self._summary())
+        else:
+            self.log.warning(f"final: nothing analysed ({received})")
 
 
 def _serve(node, executor, stop) -> None:
     fat = FatigueNode(node, executor)
-    common.serve_until_stopped(node, executor, stop, fat.work, jobs=fat.jobs)
+    outputs = {topics.FATIGUE: fat.pub_fatigue, topics.DIAGNOSTICS: fat.pub_diag}
+    if fat.replay_file:                           # (a replay is complete once read: publish and exit)
+        common.wait_for_subscribers(node, executor, outputs, fat.wait, fat.wait_timeout_s, stop)
+    else:
+        common.serve_until_stopped(node, executor, stop, fat.work, jobs=fat.jobs)
     fat.input.closing = True
     fat.finish()
-    common.wait_acked({topics.FATIGUE: fat.pub_fatigue, topics.DIAGNOSTICS: fat.pub_diag})
+    common.wait_acked(outputs, fat.ack_timeout_s if fat.replay_file else 2.0, stop=stop)
 
 
 def main(args=None):

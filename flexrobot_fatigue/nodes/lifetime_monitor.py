@@ -2,14 +2,19 @@
 and restarts.
 
 It feeds every stress sample (topics.STRESS) into one DamageAccumulator per critical point on a
-service-time axis: runs are laid end to end (a run whose sim time starts at or before the first
-sample of the current run is a new run, offset to follow the previous one by one sample period),
-so rainflow cycles that close across runs are counted as in one long history. After every update
+service-time axis: runs are laid end to end (a run starts with a RUN_INFO start description, see
+common.StressInput; its first sample follows the previous run's last by one sample period), so
+rainflow cycles that close across runs are counted as in one long history. The points of the
+service life come from the first run description (or the saved state), never from a stress
+message; messages naming other points, of another run id, or stamped at or before the run's
+last sample are rejected and counted, the state untouched. After every update
 the complete state (accumulators with their rainflow residues via to_state, run bookkeeping) is
 saved durably and atomically (state_file.save_state) to the state_file parameter; an update is
 the stress messages that were already waiting when the previous save finished (one message when
 the monitor keeps up, at most max_update_s of work under load), so a kill -9 loses at most the
-update in flight and the file always holds a consistent state.
+update in flight and the file always holds a consistent state. With no state_file given it is
+lifetime_state.json in the user data directory (paths.user_data_dir), never the current
+directory; its directory must be writable at start.
 
 Published (after every update and at publish_rate_hz):
   - topics.LIFETIME, a JointTrajectory with one point, channels topics.LIFETIME_CHANNELS:
@@ -24,6 +29,7 @@ Published (after every update and at publish_rate_hz):
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -45,8 +51,10 @@ class ServiceLife:
         self.haigh, self.miner = haigh, miner
         self.design_life_s = float(design_life_s)
         self.point_materials: dict[str, str] | None = None
-        self.checker = common.StressChecker()
+        self.checker = common.StressChecker(adopt_points=False)
         self.accs: dict = {}
+        self.run_id: str | None = None     # the current run's id (None: no run info yet)
+        self.run_new = True                # the current run has no accepted sample yet
         self.offset_s = 0.0                # service time = offset_s + sim time of the run
         self.run_start_ns: int | None = None
         self.run_last_ns: int | None = None
@@ -58,7 +66,9 @@ class ServiceLife:
 
     @property
     def ready(self) -> bool:
-        return bool(self.material) or self.point_materials is not None or bool(self.accs)
+        """A run described (or given up waiting, point_materials set): a restarted monitor
+        holds its first messages until the run info tells whether they start a new run."""
+        return self.point_materials is not None
 
     def _material(self, point: str):
         from flexrobot_fatigue.material import DEFAULT_MATERIAL
@@ -76,6 +86,7 @@ class ServiceLife:
             "accumulators": {p: acc.to_state() for p, acc in self.accs.items()},
             "offset_s": self.offset_s.hex(), "dt_s": self.dt_s.hex(),
             "run_start_ns": self.run_start_ns, "run_last_ns": self.run_last_ns,
+            "run_id": self.run_id, "run_new": self.run_new,
             "runs": self.runs, "messages": self.messages, "samples": self.samples, "rejected": self.rejected,
         }
 
@@ -92,22 +103,33 @@ class ServiceLife:
             self.run_start_ns, self.run_last_ns = state["run_start_ns"], state["run_last_ns"]
             self.runs, self.messages = int(state["runs"]), int(state["messages"])
             self.samples, self.rejected = int(state["samples"]), int(state["rejected"])
-        except (KeyError, TypeError, ValueError) as exc:
+            run_id = state.get("run_id")            # (absent in states saved before run ids)
+            self.run_id = None if run_id is None else str(run_id)
+            self.run_new = bool(state.get("run_new", self.run_last_ns is None))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise UserError(f"lifetime state is malformed: {exc}") from None
         if points:
             self.checker.set_points(points)
 
     # -- feeding -------------------------------------------------------------------------------
-    def feed_message(self, data) -> int:
-        """Check and feed one raw STRESS message (ValueError when rejected, state untouched)."""
+    def start_run(self, run_id: str, points) -> None:
+        """A run description arrived (common.StressInput.take_run_info): the next accepted sample
+        starts a new run. The first one fixes the service life's points; a later one naming
+        other points leaves them: that run's messages are then rejected."""
         from flexrobot_fatigue.accumulator import DamageAccumulator
 
-        msg = common.decode_stress(data)
-        new_run = self.run_start_ns is None or (msg.offsets_ns.size > 0 and msg.t_ns[0] <= self.run_start_ns)
-        batch = self.checker.check(msg, None if new_run else self.run_last_ns)
         if not self.accs:
             self.accs = {p: DamageAccumulator(self._material(p), angles_deg=self.angles_deg, haigh=self.haigh,
-                                              miner=self.miner, name=p) for p in batch.points}
+                                              miner=self.miner, name=p) for p in points}
+            self.checker.set_points(list(points))
+        self.run_id = run_id
+        self.run_new = True
+
+    def feed_message(self, data) -> int:
+        """Check and feed one raw STRESS message (ValueError when rejected, state untouched)."""
+        msg = common.decode_stress(data)
+        new_run = self.run_new
+        batch = self.checker.check(msg, None if new_run else self.run_last_ns, self.run_id)
         t_run_s = batch.t_ns * 1e-9
         if len(t_run_s) > 1:
             dt = float(t_run_s[1] - t_run_s[0])
@@ -125,6 +147,9 @@ class ServiceLife:
             self.offset_s = offset
             self.run_start_ns = int(batch.t_ns[0])
             self.runs += 1
+            self.run_new = False
+        if self.run_id is None and msg.frame_id:   # (a saved state from before run ids)
+            self.run_id = msg.frame_id
         self.dt_s = dt
         self.run_last_ns = int(batch.t_ns[-1])
         self.messages += 1
@@ -163,7 +188,13 @@ class MonitorNode:
         self.node = node
         self.log = node.get_logger()
         p = common.param
-        self.path = p(node, "state_file", "lifetime_state.json", "where the service-life state is persisted")
+        path = p(node, "state_file", "", "where the service-life state is persisted "
+                                           "('' = lifetime_state.json in the user data directory)")
+        if not path:
+            from flexrobot_fatigue.paths import user_data_dir
+
+            path = str(user_data_dir() / "lifetime_state.json")
+        self.path = str(Path(path).absolute())
         design = float(p(node, "design_life_s", 20000 * 3600.0, "design service life, s (0 = none)"))
         analysis = common.analysis_params(node)
         self.warn = float(p(node, "warn_consumed", 0.8, "WARN when the consumed life fraction reaches this"))
@@ -177,9 +208,12 @@ class MonitorNode:
         common.load_kernels(self.life.materials)
         self._save = state_file.save_state
         saved = state_file.load_state(self.path)
+        state_file.check_writable(self.path)
         if saved is not None:
             self.life.restore(saved)
             self.log.info(f"resumed from {self.path}: {self.life.runs} run(s), {self.life.samples} samples")
+        else:
+            self.log.info(f"new service life, state file {self.path}")
         self.work = common.WorkCounter()
         self.input = common.StressInput(self.life, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.dirty = False
@@ -194,6 +228,8 @@ class MonitorNode:
         node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, common.stream_qos(), raw=True)
         node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
         self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
+        self.log.info(f"listening on {topics.STRESS} and {topics.RUN_INFO}; publishing {topics.LIFETIME} "
+                      f"and {topics.DIAGNOSTICS}")
 
     def _on_timer(self) -> None:
         self.input.check_timeout()
@@ -254,7 +290,9 @@ def _serve(node, executor, stop) -> None:
     mon.publish()
     common.wait_acked({topics.LIFETIME: mon.pub_life, topics.DIAGNOSTICS: mon.pub_diag})
     st = mon.life.status()
-    node.get_logger().info(f"stopped: damage {st['damage_max']:.4g} at {st['critical_point'] or '-'}, "
+    node.get_logger().info(f"stopped: received {mon.input.received} stress messages ({mon.life.rejected} "
+                           f"rejected in this service life) and {mon.input.run_infos} run descriptions; "
+                           f"damage {st['damage_max']:.4g} at {st['critical_point'] or '-'}, "
                            f"consumed {st['consumed_fraction']:.4g}, {mon.saves} saves to {mon.path}")
 
 

@@ -14,13 +14,20 @@ batch, so a lost message shows as a double step), and DDS "message lost" events.
 Log time of each message: ``log_time: sim`` (default) = the sim time it carries (the stamp of
 its leading Header/Time; for unstamped types the latest sim time seen), as write_run_mcap does;
 ``receive`` = wall-clock time when the message is taken, as rosbag2 does. Publish time = log time.
+
+Output: the ``output`` parameter, else flexrobot_<date>_<time>.mcap in the user data directory
+(paths.user_data_dir), logged with its full path at start. A failed write (ENOSPC, EIO) ends the
+recording at once: one error line naming the file and the error, exit code 1, the file closed as
+far as the disk takes it.
 """
 
+import errno
 import functools
 import importlib
 import json
 import sys
 import time
+from pathlib import Path
 
 from flexrobot_fatigue import cdr, topics
 from flexrobot_fatigue.errors import UserError
@@ -105,24 +112,48 @@ class TopicStats:
                 "missing_samples": self.gap_samples, "dds_lost": self.dds_lost}
 
 
+class RecordingFailed(Exception):
+    """The MCAP file could not be written (disk full, I/O error): an environment failure (exit 1)."""
+
+
+def default_output() -> Path:
+    """Where a recording goes when no output is given: the per-user data directory
+    (paths.user_data_dir, $FLEXROBOT_DATA_DIR), never the current directory."""
+    from flexrobot_fatigue.paths import user_data_dir
+
+    return user_data_dir() / time.strftime("flexrobot_%Y%m%d_%H%M%S.mcap")
+
+
+def write_failure_text(path, exc: OSError) -> str:
+    """'cannot write <path>: <errno text> (<ERRNO>)' for a failed write."""
+    code = f" ({errno.errorcode[exc.errno]})" if exc.errno in errno.errorcode else ""
+    return f"cannot write {path}: {exc.strerror or exc}{code}"
+
+
 class RecorderNode:
-    def __init__(self, node, executor):
+    def __init__(self, node, executor, stop=None):
         self.node = node
         self.executor = executor
+        self.stop = stop
         self.log = node.get_logger()
-        default_output = time.strftime("flexrobot_%Y%m%d_%H%M%S.mcap")
-        self.output = common.param(node, "output", default_output, "MCAP file to write")
+        output = common.param(node, "output", "", "MCAP file to write ('' = the user data directory, "
+                                                  "flexrobot_<date>_<time>.mcap)")
         default_topics = list(streams.published_topics())
         self.topic_names = common.string_array_param(
             node, "topics", default_topics, "topics to record (default: everything sim_node publishes)")
+        # (limits of chunk_size, flush_interval_s: common.PARAM_LIMITS)
         self.log_time_mode = common.param(node, "log_time", "sim", "MCAP log time: sim (message stamp) or receive")
         if self.log_time_mode not in ("sim", "receive"):
             raise UserError(f"recorder parameter log_time must be 'sim' or 'receive', got {self.log_time_mode!r}")
         chunk = common.param(node, "chunk_size", 1 << 20, "MCAP chunk size, bytes")
         compression = common.param(node, "compression", "zstd", "chunk compression: zstd, lz4, none")
         flush_s = common.param(node, "flush_interval_s", 1.0,
-                               "close a chunk at least this often (wall s): bounds what a hard kill loses")
-        self.bag = bagmod.Ros2McapWriter(self.output, chunk_size=int(chunk), compression=compression)
+                               "close a chunk at least this often (wall s): bounds what a hard kill loses",
+                               note="0 = only when a chunk is full")
+        # (after every check: a refused parameter leaves no data directory behind)
+        self.output = str(Path(output).absolute() if output else default_output())
+        self.bag = bagmod.Ros2McapWriter(self.output, chunk_size=chunk, compression=compression)
+        self.failure: OSError | None = None      # the first failed write: recording ends there
         self.known_types = streams.published_topics()
         self.stats: dict[str, TopicStats] = {}
         self.subs = {}
@@ -135,7 +166,7 @@ class RecorderNode:
         self._subscribe_known()
         self.jobs = [common.Every(0.5, self._discover)]
         if flush_s > 0:
-            self.jobs.append(common.Every(float(flush_s), self.bag.flush))
+            self.jobs.append(common.Every(flush_s, self._flush))
         self.log.info(f"recording {len(self.topic_names)} topics to {self.output}")
 
     # -- subscriptions ------------------------------------------------------------------------
@@ -176,11 +207,32 @@ class RecorderNode:
             self.log.warning(f"DDS reports {n} lost message(s) on {topic}")
 
     # -- messages ------------------------------------------------------------------------------
+    def _fail(self, exc: OSError) -> None:
+        """A write failed (ENOSPC, EIO, ...): stop recording now, close() reports it."""
+        self.failure = self.failure or exc
+        self.closing = True
+        if self.stop is not None:
+            self.stop.requested = True
+
+    def _flush(self) -> None:
+        if self.failure is not None:
+            return
+        try:
+            self.bag.flush()
+        except OSError as exc:
+            self._fail(exc)
+
     def _on_message(self, topic: str, data: bytes) -> None:
         if self.closing:
-            return               # arrived after the stop marker: the file ends at the signal
+            return               # arrived after the stop marker (or a failed write): the file ends there
         self.work.tick()
         st = self.stats[topic]
+        try:
+            self._write(topic, st, data)
+        except OSError as exc:
+            self._fail(exc)
+
+    def _write(self, topic: str, st: TopicStats, data: bytes) -> None:
         if topic not in self._registered:
             self._registered.add(topic)
             offered = [e.qos_profile for e in self.node.get_publishers_info_by_topic(topic)]
@@ -219,14 +271,31 @@ class RecorderNode:
         return {t: s.report() for t, s in self.stats.items()}
 
     def close(self) -> None:
+        """Write the metadata records and close the file; RecordingFailed (one line naming the
+        file and the error) when a write failed, then or before: never "no loss detected"."""
+        report = self.loss_report()
+        total = sum(r["messages"] for r in report.values())
+        try:
+            if self.failure is None:
+                self._close_bag(report)
+            else:
+                self.bag.close()             # what the disk still takes keeps a summary
+        except OSError as exc:
+            self.failure = self.failure or exc
+        if self.failure is not None:
+            raise RecordingFailed(f"{write_failure_text(self.output, self.failure)}; the recording is "
+                                  f"incomplete ({total} message(s) received; what was not on disk is lost)")
+        self._report_loss(report, total)
+
+    def _close_bag(self, report: dict) -> None:
         if self.run_info is not None:
             for name in (topics.META_RUN, topics.META_POINTS):
                 if isinstance(self.run_info.get(name), dict):
                     self.bag.add_metadata(name, self.run_info[name])
-        report = self.loss_report()
         self.bag.add_metadata("flexrobot.recorder", {"loss_report": json.dumps(report, sort_keys=True)})
         self.bag.close()
-        total = sum(r["messages"] for r in report.values())
+
+    def _report_loss(self, report: dict, total: int) -> None:
         lost = {t: r for t, r in report.items()
                 if r["lost_messages"] or r["missing_samples"] or r["dds_lost"]}
         if lost:
@@ -237,18 +306,23 @@ class RecorderNode:
 
 
 def _serve(node, executor, stop) -> None:
-    rec = RecorderNode(node, executor)
+    rec = RecorderNode(node, executor, stop)
+
+    def on_stop():
+        if rec.failure is None:
+            node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing")
+
     try:
-        common.serve_until_stopped(
-            node, executor, stop, rec.work, jobs=rec.jobs,
-            on_stop=lambda: node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing"))
+        common.serve_until_stopped(node, executor, stop, rec.work, jobs=rec.jobs, on_stop=on_stop)
         rec.closing = True
     finally:
         rec.close()            # also after an error or a second Ctrl-C: the file stays valid
 
 
 def main(args=None):
-    return common.run_node("recorder_node", _serve, args)
+    # RecordingFailed: the disk refused a write (exit 1, an environment failure, not a user mistake)
+    return common.run_node("recorder_node", _serve, args, failures=(RecordingFailed,),
+                           failure_prefix="recording failed")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ import sys
 import time
 
 from flexrobot_fatigue import topics
-from flexrobot_fatigue.errors import UserError
 from flexrobot_fatigue.nodes import common
 from flexrobot_sim import streams
 from flexrobot_sim.nodes.recorder_node import message_class
@@ -36,17 +35,14 @@ class SimNode:
         p = common.param
         self.robot_file = p(node, "robot", "", "robot YAML file ('' = the shipped config/robot.yaml)")
         self.overrides = common.string_array_param(node, "overrides", [], "robot overrides, KEY=VALUE")
-        self.rate_hz = float(p(node, "rate_hz", 1000.0, "output sample rate, Hz"))
-        self.rtf = float(p(node, "real_time_factor", 1.0, "sim seconds per wall second; 0 = as fast as possible"))
-        self.cycles = int(p(node, "cycles", 1, "task cycles to run; 0 = loop forever"))
-        self.batch_size = int(p(node, "batch_size", streams.DEFAULT_BATCH, "samples per message"))
-        self.chunk_s = float(p(node, "chunk_s", CHUNK_S, "simulated time per integration chunk, s"))
+        # (limits: common.PARAM_LIMITS; a wrong type or value ends the node with one error line)
+        self.rate_hz = p(node, "rate_hz", 1000.0, "output sample rate, Hz")
+        self.rtf = p(node, "real_time_factor", 1.0, "sim seconds per wall second; 0 = as fast as possible",
+                     note="0 = as fast as the subscribers take the data")
+        self.cycles = p(node, "cycles", 1, "task cycles to run; 0 = loop forever", note="0 = loop forever")
+        self.batch_size = p(node, "batch_size", streams.DEFAULT_BATCH, "samples per message")
+        self.chunk_s = p(node, "chunk_s", CHUNK_S, "simulated time per integration chunk, s")
         self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
-        for name, value, ok in (("rate_hz", self.rate_hz, self.rate_hz > 0), ("real_time_factor", self.rtf, self.rtf >= 0),
-                                ("cycles", self.cycles, self.cycles >= 0), ("batch_size", self.batch_size, self.batch_size >= 1),
-                                ("chunk_s", self.chunk_s, self.chunk_s > 0)):
-            if not ok:
-                raise UserError(f"sim_node parameter {name} = {value!r} is out of range")
         self.pubs = {}
         for topic, type_name in streams.published_topics().items():
             qos = common.run_info_qos() if topic == topics.RUN_INFO else common.stream_qos()

@@ -56,7 +56,27 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _checked_outputs(args, src):
+    """-o (and --screenshot) once fit to write: no input replaced, directory there, regular file.
+    The input must be a study directory or a regular file (never a device or FIFO)."""
+    from pathlib import Path
+
+    from flexrobot_fatigue.output_file import check_output, refuse_inputs
+    from flexrobot_fatigue.user_file import checked_regular_file
+
+    if src.exists() and not src.is_dir():
+        checked_regular_file(src, "input", max_bytes=1 << 40)   # runs may be large; devices never
+    inputs = [src / "results.csv", src / "study.sqlite"] if src.is_dir() else [src]
+    out = args.output
+    if out is not None:
+        out = check_output(out, "-o", inputs=inputs, suffix=".rrd")
+    if args.screenshot is not None:
+        refuse_inputs(args.screenshot, "--screenshot", [*inputs, out])
+    return out if out is None else Path(out)
+
+
 def run(args) -> int:
+    import contextlib
     from pathlib import Path
 
     from flexrobot_fatigue.cutting_plane import parse_angles
@@ -79,12 +99,22 @@ def run(args) -> int:
                             material=args.material, runs=args.runs,
                             figures_dir=Path(args.figures) if args.figures else None)
     src = Path(args.input)
-    out = args.output
+    if args.connect is not None:
+        from .sinks import check_viewer, grpc_url
+
+        check_viewer(grpc_url(args.connect))    # refused or silent: one line now, not a hang later
+    out = _checked_outputs(args, src)
     if args.screenshot is not None and out is None and (args.spawn or args.connect):
         raise UserError("--screenshot renders the recording file: give -o FILE.rrd as well")
     if out is None and not (args.spawn or args.connect):
         out = src / "review.rrd" if is_study_dir(src) else src.with_suffix(".rrd")
-    result = review(src, out, spawn=args.spawn, connect=args.connect, options=options)
+    try:
+        result = review(src, out, spawn=args.spawn, connect=args.connect, options=options)
+    except BaseException:
+        if out is not None:       # review writes OUT via .OUT.part: a failed one leaves nothing behind
+            with contextlib.suppress(OSError):
+                Path(out).with_name(f".{Path(out).name}.part").unlink()
+        raise
     where = [str(result.output)] if result.output is not None else []
     if args.spawn or args.connect:
         where.append("the viewer")

@@ -23,6 +23,7 @@ from flexrobot_fatigue.cutting_plane import shear_on_planes, tresca
 from flexrobot_fatigue.haigh import endurance_amplitude, fkm_region_boundaries
 from flexrobot_fatigue.lifetime import PointLifetime, analyse_point
 from flexrobot_fatigue.material import DEFAULT_MATERIAL, Material, get_material
+from flexrobot_fatigue.periodic import analyse_period, cycle_windows
 from flexrobot_fatigue.rainflow import Cycles, RainflowMatrix, extract_cycles, rainflow_matrix
 from flexrobot_fatigue.topics import split_stress_channels
 
@@ -63,10 +64,20 @@ def worst_point(points: list[PointLifetime]) -> PointLifetime:
 
 def analyse_run(t_s, stress_names, stress_pa, point_materials: dict[str, str], *, haigh="fkm",
                 miner="original", angles_deg=None, material: str | None = None,
-                n_bins: int = 24) -> RunFatigue:
-    """Algorithm 2 for every point of a stress stream (channels <point>.sigma / <point>.tau)."""
+                n_bins: int = 24, cycle_end_s=None) -> RunFatigue:
+    """Algorithm 2 for every point of a stress stream (channels <point>.sigma / <point>.tau).
+
+    With task-cycle ends (cycle_end_s) the panel shows what `flexrobot fatigue` reports by default:
+    the last complete task cycle as the periodic steady state (periodic.analyse_period), its
+    rainflow the closed period's full cycles; without them the whole history."""
     points, sig_idx, tau_idx = split_stress_channels(stress_names)
     notes = []
+    windows = cycle_windows(t_s, cycle_end_s) if cycle_end_s is not None and len(cycle_end_s) else []
+    if windows:
+        rows, t_cycle_s = windows[-1]
+        stress_pa = stress_pa[rows]
+        notes.append(f"periodic steady state of the last of {len(windows)} task cycle(s), "
+                     f"t_cycle = {t_cycle_s:.4f} s")
     mats: dict[str, Material] = {}
     results = []
     for p, i, j in zip(points, sig_idx, tau_idx, strict=True):
@@ -76,12 +87,21 @@ def analyse_run(t_s, stress_names, stress_pa, point_materials: dict[str, str], *
             if not notes:
                 notes.append(f"the run names no material for its points; {DEFAULT_MATERIAL} assumed")
         mats[p] = get_material(name)
-        results.append(analyse_point(t_s, stress_pa[:, i], stress_pa[:, j], mats[p], name=p,
-                                     angles_deg=angles_deg, haigh=haigh, miner=miner))
+        if windows:
+            results.append(analyse_period(stress_pa[:, i], stress_pa[:, j], mats[p], t_cycle_s=t_cycle_s, name=p,
+                                          angles_deg=angles_deg, haigh=haigh, miner=miner))
+        else:
+            results.append(analyse_point(t_s, stress_pa[:, i], stress_pa[:, j], mats[p], name=p,
+                                         angles_deg=angles_deg, haigh=haigh, miner=miner))
     crit = worst_point(results)
     k = points.index(crit.name)
     tau_phi = shear_on_planes(stress_pa[:, sig_idx[k]], stress_pa[:, tau_idx[k]], [crit.critical_angle_deg])[0]
-    cycles = extract_cycles(tau_phi)
+    if windows:
+        # the period rotated to its maximum and closed by it: every cycle full, as analyse_period counts
+        start = int(np.argmax(tau_phi))
+        cycles = extract_cycles(np.concatenate([tau_phi[start:], tau_phi[:start + 1]]))
+    else:
+        cycles = extract_cycles(tau_phi)
     matrix = rainflow_matrix(cycles, n_mean=n_bins, n_amplitude=n_bins)
     return RunFatigue(results, mats, crit, tau_phi, cycles, matrix, haigh, miner, notes)
 

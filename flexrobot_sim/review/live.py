@@ -40,7 +40,11 @@ def add_rerun_argument(parser) -> None:
 def _target_url(target: str) -> str:
     from . import sinks
 
-    return sinks.spawn_viewer() if target == SPAWN else sinks.grpc_url(target)
+    if target == SPAWN:
+        return sinks.spawn_viewer()
+    url = sinks.grpc_url(target)
+    sinks.check_viewer(url)          # nobody listening: one line now, not a hang at the first flush
+    return url
 
 
 class LiveLogger:

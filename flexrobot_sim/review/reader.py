@@ -139,75 +139,54 @@ def _decode(topic: str, data: bytes, schema, generic: _Generic):
         return generic.trajectory(topic, data, schema)
 
 
-def _raw_messages(f, wanted, path, allow_truncated):
-    """(topic, data) of the wanted topics in log-time order, and the metadata records, and whether
-    the file was cut short (then read in file order up to its last complete record)."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
-    try:
-        reader = make_reader(f)
-        if reader.get_summary() is None:
-            raise McapError("no summary section")
-        msgs = [(ch.topic, m.data, sc) for sc, ch, m in reader.iter_messages(topics=sorted(wanted))]
-        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        return msgs, meta, False
-    except (McapError, EOFError, ValueError, struct.error) as exc:
-        if not allow_truncated:
-            raise UserError(f"{str(path)!r} is not a complete MCAP file: {exc}") from None
-    f.seek(0)
-    return (*_read_streaming(f, wanted, path), True)
-
-
 def read_run(path, *, allow_truncated: bool = True) -> RunData:
-    """Read the review streams, the task-cycle ends and the metadata of a run MCAP.
+    """Read the review streams, the task-cycle ends and the metadata of a run MCAP with the
+    project's CRC-checked reader (flexrobot_fatigue.mcap_reader): a damaged file is a UserError.
 
     A file cut short (a recorder killed without closing) is read up to its last complete
-    record when ``allow_truncated``; else it is a UserError naming the file.
+    record when ``allow_truncated``, with a warning on stderr saying how much was read and
+    where the point materials came from (the run description on topics.RUN_INFO when the
+    metadata records, written at the close, are missing); else it is a UserError naming the file.
     """
+    from flexrobot_fatigue.mcap_reader import read_mcap
+
     path = Path(path)
     if not path.is_file():
         raise UserError(f"run file {str(path)!r} does not exist")
     wanted = set(RUN_STREAMS) | {topics.TASK_CYCLE}
-    with path.open("rb") as f:
-        raw, meta, truncated = _raw_messages(f, wanted, path, allow_truncated)
+    records = read_mcap(path, wanted, allow_truncated=allow_truncated,
+                        hint="a truncated file can be reviewed up to its last complete record")
     decoded: dict[str, list] = {t: [] for t in wanted}
     generic = _Generic()
-    for topic, data, schema in raw:
-        decoded[topic].append(_decode(topic, data, schema, generic))
+    for m in records.in_log_time_order():
+        topic = records.topic(m)
+        if topic in wanted:
+            decoded[topic].append(_decode(topic, m.data, records.schema(m), generic))
     streams = {t: _assemble(t, m) for t, m in decoded.items() if t in RUN_STREAMS and m}
     if not streams:
         raise UserError(f"{str(path)!r} holds none of the run topics {', '.join(RUN_STREAMS)}")
+    meta, source = records.run_records()
+    if records.truncated:
+        _warn_truncated(path, streams, source)
     cycles = np.sort(np.array(decoded[topics.TASK_CYCLE], dtype=np.int64)) * 1e-9
-    return RunData(path=path, streams=streams, cycle_end_s=cycles, meta_run=meta.get(topics.META_RUN, {}),
-                   meta_points=meta.get(topics.META_POINTS, {}), truncated=truncated)
+    return RunData(path=path, streams=streams, cycle_end_s=cycles, meta_run=meta[topics.META_RUN],
+                   meta_points=meta[topics.META_POINTS], truncated=records.truncated)
 
 
-def _read_streaming(f, wanted, path):
-    """Records of a file without summary, in file order, up to the first broken record."""
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+def _warn_truncated(path, streams, source: str) -> None:
+    """One stderr line: how much of a truncated file is shown, and where its materials came from."""
+    import sys
 
-    schemas, channels = {}, {}
-    msgs: list[tuple[str, bytes, object]] = []
-    meta: dict[str, dict[str, str]] = {}
-    try:
-        for record in StreamReader(f, validate_crcs=True).records:
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Metadata):
-                meta[record.name] = dict(record.metadata)
-            elif isinstance(record, Message):
-                ch = channels.get(record.channel_id)
-                if ch is not None and ch.topic in wanted:
-                    msgs.append((ch.topic, record.data, schemas.get(ch.schema_id)))
-    except Exception:  # noqa: BLE001 - any read error: the file breaks off (or is damaged) here
-        pass
-    if not msgs:
-        raise UserError(f"{str(path)!r} is not a readable MCAP file (no complete message of the run topics)")
-    return msgs, meta
+    from flexrobot_fatigue.material import DEFAULT_MATERIAL
+
+    stress = streams.get(topics.STRESS)
+    shown = f"{stress.t_s.size} stress samples ({stress.t_s[-1] - stress.t_s[0]:.3f} s)" if stress is not None \
+        and stress.t_s.size else f"{max(s.t_s.size for s in streams.values())} samples"
+    materials = {"metadata": "point materials from its metadata",
+                 "run_info": "point materials from its run description (the metadata records are missing)",
+                 "none": f"no point materials recorded: the default material {DEFAULT_MATERIAL} is used"}[source]
+    print(f"flexrobot: warning: {path} is truncated; shown up to its last complete record: {shown}; {materials}",
+          file=sys.stderr)
 
 
 def run_from_result(result, name: str = "simulation") -> RunData:

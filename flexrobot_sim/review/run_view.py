@@ -144,7 +144,7 @@ def run_fatigue(run: RunData, *, haigh: str = "fkm", miner: str = "original", an
     from .fatigue_panel import analyse_run
 
     return analyse_run(stress.t_s, stress.names, stress.positions, run.meta_points, haigh=haigh,
-                       miner=miner, angles_deg=angles_deg, material=material)
+                       miner=miner, angles_deg=angles_deg, material=material, cycle_end_s=run.cycle_end_s)
 
 
 def log_run(rec: rr.RecordingStream, run: RunData, *, exaggeration: float | None = None,

@@ -45,6 +45,69 @@ def grpc_url(address: str | int | None) -> str:
     return f"rerun+http://{m.group(1) or '127.0.0.1'}:{int(m.group(2))}/proxy"
 
 
+VIEWER_CONNECT_TIMEOUT_S = 3.0
+
+
+def viewer_host_port(url: str) -> tuple[str, int]:
+    """(host, port) of a rerun+http(s)://HOST[:PORT]/proxy URL (port default: 80 / 443)."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(re.sub(r"^rerun\+?", "", url) if not url.startswith("rerun://") else "http" + url[5:])
+    try:
+        port = parts.port
+    except ValueError:
+        raise UserError(f"viewer address {url!r} has no valid port") from None
+    if not parts.hostname:
+        raise UserError(f"viewer address {url!r} names no host")
+    return parts.hostname, port if port is not None else (443 if parts.scheme == "https" else 80)
+
+
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])   # + empty SETTINGS
+
+
+def _http2_settings(conn: socket.socket) -> str | None:
+    """None when the peer answers the HTTP/2 preface with a SETTINGS frame (RFC 9113 3.4), as the
+    viewer's gRPC server does; else what it did instead. A silent peer raises TimeoutError."""
+    conn.sendall(_HTTP2_PREFACE)
+    data = b""
+    while len(data) < 9:
+        chunk = conn.recv(9 - len(data))
+        if not chunk:
+            return "it closed the connection"
+        data += chunk
+    return None if data[3] == 0x04 else "it does not speak HTTP/2"
+
+
+def check_viewer(url: str, timeout_s: float = VIEWER_CONNECT_TIMEOUT_S) -> None:
+    """UserError naming the address unless the viewer accepts a TCP connection and answers the
+    HTTP/2 preface of gRPC within timeout_s: rerun's gRPC sink would otherwise retry a refused
+    address, or wait on a silent one, for minutes (for ever at the final flush)."""
+    host, port = viewer_host_port(url)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while True:     # a refused connection is retried until the deadline: a viewer just starting
+            try:
+                conn = socket.create_connection((host, port), timeout=max(deadline - time.monotonic(), 0.1))
+                break
+            except ConnectionRefusedError:
+                if time.monotonic() + 0.1 > deadline:
+                    raise
+                time.sleep(0.1)
+        with conn:
+            conn.settimeout(max(deadline - time.monotonic(), 0.5))
+            if not url.startswith("rerun+https"):
+                answer = _http2_settings(conn)
+                if answer is not None:
+                    raise UserError(f"no rerun viewer at {url}: something listens there but {answer} "
+                                    f"(a rerun viewer answers gRPC / HTTP/2)")
+    except TimeoutError:
+        raise UserError(f"no rerun viewer at {url} (no answer within {timeout_s:g} s): start one "
+                        f"with `rerun`, or spawn one / write a file instead") from None
+    except OSError as exc:
+        raise UserError(f"no rerun viewer at {url} ({exc.strerror or exc}): start one with `rerun`, "
+                        f"or spawn one / write a file instead") from None
+
+
 def _listening(port: int) -> bool:
     with socket.socket() as s:
         s.settimeout(0.2)
@@ -71,10 +134,34 @@ def new_recording(app_id: str, name: str, *, recording_id: str | None = None) ->
     return rec
 
 
+PROBE_BYTES = 1 << 16
+
+
+def _probe_writable(path: Path) -> None:
+    """OutputError unless `path` takes PROBE_BYTES now: rerun's file sink blocks for ever in
+    set_sinks when its first write fails (disk full), and a read-only directory is a traceback."""
+    import contextlib
+
+    from flexrobot_fatigue.output_file import OutputError, final_name
+
+    try:
+        with open(path, "wb") as fh:
+            fh.write(bytes(PROBE_BYTES))
+            fh.flush()
+            os.fsync(fh.fileno())
+            fh.truncate(0)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        shown = path.with_name(final_name(path))    # the name the user gave, not the temporary one
+        raise OutputError(f"cannot write {str(shown)!r}: {exc.strerror or exc}") from None
+
+
 def attach(rec: rr.RecordingStream, *, path: Path | None, url: str | None, blueprint) -> None:
     """Send `rec` to the file and/or the viewer, with `blueprint` as its default layout."""
     sinks = []
     if path is not None:
+        _probe_writable(Path(path))
         sinks.append(rr.FileSink(str(path)))
     if url is not None:
         sinks.append(rr.GrpcSink(url))

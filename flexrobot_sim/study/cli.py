@@ -1,5 +1,6 @@
 """`flexrobot study [STUDY.yaml] -o DIR [--workers N] [--scheduler tcp://HOST:PORT] [--resume] [--rerun [ADDR]]`."""
 
+import errno
 import signal
 import sys
 
@@ -27,16 +28,32 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+# a disk that is full, read-only or failing (the store's SQLite reports these as OperationalError)
+_WRITE_FAILURES = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO}
+
+
 def _sigterm(signum, frame):
     raise KeyboardInterrupt
 
 
 def run(args) -> int:
+    import sqlite3
+    from pathlib import Path
+
+    from flexrobot_fatigue.output_file import OutputError, refuse_inputs
+    from flexrobot_sim.review.live import SPAWN
     from flexrobot_sim.study.report import describe_design
     from flexrobot_sim.study.runner import run_study
     from flexrobot_sim.study.spec import load_study
+    from flexrobot_sim.study.store import DB_NAME
 
     spec = load_study(args.study)
+    if args.rerun not in (None, SPAWN):
+        from flexrobot_sim.review.sinks import check_viewer, grpc_url
+
+        check_viewer(grpc_url(args.rerun))     # before any worker starts: seconds, not a hang
+    for name in (DB_NAME, "results.csv", "report.md"):       # what the study writes into DIR
+        refuse_inputs(Path(args.output) / name, "-o", [args.study])
     previous = signal.signal(signal.SIGTERM, _sigterm)   # a kill ends like Ctrl-C: workers stopped
     try:
         done = run_study(spec, args.output, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
@@ -45,6 +62,16 @@ def run(args) -> int:
         print(f"flexrobot study: interrupted; finished configurations are saved in {args.output}; "
               f"rerun with --resume to continue", file=sys.stderr)
         raise
+    except (sqlite3.OperationalError, OSError) as exc:
+        if isinstance(exc, OSError) and exc.errno not in _WRITE_FAILURES:
+            raise                         # not a full or failing disk: run_command names it
+        if isinstance(exc, OSError) and exc.filename is not None and not isinstance(exc.filename, int):
+            what = repr(str(exc.filename))
+        else:
+            what = f"the study in {str(args.output)!r}"
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise OutputError(f"cannot write {what}: {reason}; finished configurations are saved, rerun "
+                          f"with --resume when there is room") from None
     finally:
         signal.signal(signal.SIGTERM, previous)
     res = done.result

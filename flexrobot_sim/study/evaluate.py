@@ -29,7 +29,9 @@ def evaluate(task: dict) -> dict:
     """Simulate configuration task['c'] and return its row.
 
     task: c, params (dotted key -> SI value), overrides (all robot overrides), robot_path
-    (str or None), out_dir, mcap (path relative to out_dir), cycles, rate_hz.
+    (str or None), out_dir, mcap (path relative to out_dir), cycles, rate_hz, warmup_cycles
+    (default spec.DEFAULT_WARMUP_CYCLES). The run holds warmup_cycles + cycles task cycles: the
+    fatigue stage analyses the last one as the periodic steady state, J_osc is over the whole run.
     Returns: c, params, status ('ok' or 'error: ...'), mass_kg, J_osc_m, t_task_s, mcap,
     point_materials, wall_s.
     """
@@ -40,9 +42,12 @@ def evaluate(task: dict) -> dict:
         from flexrobot_sim.bag import write_run_mcap
         from flexrobot_sim.robot import load_robot
         from flexrobot_sim.simulate import simulate
+        from flexrobot_sim.study.spec import DEFAULT_WARMUP_CYCLES
 
         robot = load_robot(task["robot_path"], task["overrides"])
         cycles = task.get("cycles") or int(robot.trajectory_spec.get("cycles", 1))
+        warmup = task.get("warmup_cycles")
+        cycles = int(cycles) + int(DEFAULT_WARMUP_CYCLES if warmup is None else warmup)
         rate_hz = task.get("rate_hz") or float(robot.sim.rate_hz)
         result = simulate(robot, cycles=int(cycles), rate_hz=float(rate_hz))
         mass, josc = float(result.mass_kg), float(result.J_osc_m)

@@ -77,7 +77,9 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
           (f", {result.counts['missing']} missing" if result.counts.get("missing") else ""),
           "- load case: the robot file's representative trajectory q_d(t) (jerk-limited, planned from "
           "kinematic limits, so every configuration follows the same q_d(t)); cycles: "
-          + (str(spec.cycles) if spec.cycles else "as in the robot file") + "; output rate: "
+          + (str(spec.cycles) if spec.cycles else "as in the robot file")
+          + f" after {spec.warmup_cycles} warm-up cycle(s), the last analysed as the periodic steady state "
+          "(damage per cycle, lifetime = t_cycle / D_cycle); output rate: "
           + (f"{spec.rate_hz:g} Hz" if spec.rate_hz else "as in the robot file"),
           "- criteria: J_m = (m/m_0 - 1) 100 %, J_osc = max over t of the end-effector position error",
           f"- fatigue: cutting angles {spec.angles_deg[0]:g}:{spec.angles_deg[1]:g}:{spec.angles_deg[2]:g} deg, "
@@ -102,6 +104,12 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
     if failed:
         L += ["", "## Failed configurations", ""]
         L += [f"- c={r.c}: {r.status}" for r in failed]
+    noted = [r for r in result.candidates if r.lifetime_h is not None and r.note]
+    if noted:
+        L += ["", "## Static strength and steady state of the candidates", "",
+              "A point whose largest von Mises stress sqrt(sigma^2 + 3 tau^2) exceeds R_m fails statically "
+              "(lifetime 0); above R_e it yields and the elastic fatigue assessment does not hold.", ""]
+        L += [f"- c={r.c}: {r.note}" for r in noted]
     L += ["", "Per-configuration runs: `runs/cNN.mcap` (same MCAP as `flexrobot simulate -o`); all numbers: "
           "`results.csv` (SI units).", ""]
     return "\n".join(L)

@@ -90,11 +90,31 @@ def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, di
                 crit = next((p for p in f["points"] if p.get("name") == row.critical_point), {})
                 u = crit.get("utilisation")
                 row.utilisation = float(u) if u is not None and math.isfinite(u) else None
+                row.note = fatigue_note(f["points"]) or row.note
     chosen, reason = choose(rows, spec.required_life_h)
     if chosen is not None:
         chosen.chosen = True
     counts = {s: sum(1 for r in rows if _kind(r.status) == s) for s in ("ok", "skipped", "error", "missing")}
     return StudyResult(spec, m0_kg, rows, chosen, reason, counts)
+
+
+def fatigue_note(points: list[dict]) -> str | None:
+    """The candidate's note from its fatigue points: static strength (von Mises above R_m: fails
+    statically, lifetime 0; above R_e: yields) and a start transient that has not died away."""
+    from flexrobot_fatigue.series_analysis import TRANSIENT_TOL
+
+    notes = []
+    for verdict, word in (("fails", "fails statically (von Mises > R_m)"), ("yields", "yields (von Mises > R_e)")):
+        hit = [p for p in points if p.get("static") == verdict]
+        if hit:
+            worst = max(hit, key=lambda p: p.get("sigma_v_max_pa") or 0.0)
+            notes.append(f"{word} at {', '.join(p['name'] for p in hit)}: "
+                         f"{worst['sigma_v_max_pa'] * 1e-6:.4g} MPa")
+    change = next((p.get("transient_change") for p in points if p.get("transient_change") is not None), None)
+    if change is not None and change > TRANSIENT_TOL:
+        notes.append(f"damage per cycle still changes {change * 100:.3g} % between the last two cycles "
+                     f"(more warm-up cycles needed)")
+    return "; ".join(notes) or None
 
 
 def _kind(status: str) -> str:

@@ -186,6 +186,8 @@ class Progress:
                                      console=Console(file=self.stream, force_terminal=True), transient=False)
             self._bar.start()
             self._task = self._bar.add_task(title, total=total)
+        elif total:         # at once, not only at the first result (which may take a while)
+            print(f"{title}: [0/{total}] started", file=self.stream, flush=True)
         return self
 
     def advance(self, message: str) -> None:
@@ -193,10 +195,17 @@ class Progress:
         if self._bar is not None:
             self._bar.advance(self._task)
             return
-        elapsed = time.perf_counter() - self.t0
-        eta = elapsed / self.done * (self.total - self.done)
-        print(f"{self.title}: [{self.done}/{self.total}] {message}  (elapsed {elapsed:.1f} s, "
-              f"ETA {eta:.0f} s)", file=self.stream, flush=True)
+        now = time.perf_counter()
+        elapsed = now - self.t0
+        # the ETA clock starts at the first result: the time before it (worker start-up, a cold
+        # kernel compile) is not a per-configuration cost (rich's bar estimates the same way)
+        if self.done == 1:
+            self.t_first = now
+            eta = "ETA after the next result"
+        else:
+            eta = f"ETA {(now - self.t_first) / (self.done - 1) * (self.total - self.done):.0f} s"
+        print(f"{self.title}: [{self.done}/{self.total}] {message}  (elapsed {elapsed:.1f} s, {eta})",
+              file=self.stream, flush=True)
 
     def end(self) -> None:
         if self._bar is not None:
@@ -226,7 +235,8 @@ def make_executor(workers: int | None = None, scheduler: str | None = None):
 def _sim_task(spec: StudySpec, out_dir: Path, cfg, total: int) -> dict:
     return dict(c=cfg.c, params=cfg.params, overrides=spec.overrides(cfg.params),
                 robot_path=str(spec.robot_path) if spec.robot_path else None, out_dir=str(out_dir),
-                mcap=f"runs/{run_name(cfg.c, total)}", cycles=spec.cycles, rate_hz=spec.rate_hz)
+                mcap=f"runs/{run_name(cfg.c, total)}", cycles=spec.cycles, rate_hz=spec.rate_hz,
+                warmup_cycles=spec.warmup_cycles)
 
 
 def _run_stage(executor, fn, tasks: list[dict], progress: Progress, title: str, on_result,
@@ -276,6 +286,11 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
 
         validate_spec(spec)
     configs = grid(spec)
+    if configs and all(c.skipped_by is not None for c in configs):
+        # before DIR is touched: a study with nothing to simulate has no results to write
+        rules = sorted({c.skipped_by for c in configs})
+        raise UserError(f"study {spec.name!r}: the constraints exclude all {len(configs)} configurations "
+                        f"({'; '.join(repr(r) for r in rules)}): nothing to simulate")
     executor = make_executor(workers, scheduler)
     live = None
     if rerun is not None:        # before DIR is touched: a bad address or no viewer leaves no study behind

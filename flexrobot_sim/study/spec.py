@@ -26,7 +26,10 @@ DISPLAY_UNITS = {"m": 1.0, "mm": 1e3, "cm": 1e2, "kg": 1.0, "g": 1e3, "rad": 1.0
 _TOP_KEYS = {"name", "description", "robot", "set", "parameters", "reference", "constraints",
              "simulate", "fatigue"}
 _AXIS_KEYS = {"key", "values", "linspace", "label", "unit"}
-_SIM_KEYS = {"cycles", "rate_hz"}
+_SIM_KEYS = {"cycles", "rate_hz", "warmup_cycles"}
+# cycles simulated before those analysed: the first cycle starts from rest, the second still
+# carries its decay; from the third on the damage per cycle of the default robot changes < 1 %
+DEFAULT_WARMUP_CYCLES = 2
 _FATIGUE_KEYS = {"required_life_h", "angles_deg", "haigh", "miner"}
 
 Value = float | int | str | bool | tuple
@@ -72,6 +75,7 @@ class StudySpec:
     constraints: tuple[Expression, ...]
     cycles: int | None = None                # None: the robot file's trajectory.cycles
     rate_hz: float | None = None             # None: the robot file's simulation.rate_hz
+    warmup_cycles: int = DEFAULT_WARMUP_CYCLES  # simulated before `cycles`, not analysed for fatigue
     required_life_h: float = 20000.0
     angles_deg: tuple[float, float, float] = (0.0, 180.0, 1.0)   # start, stop (exclusive), step
     haigh: str = "fkm"
@@ -191,6 +195,13 @@ def _number(v, where: str, *, positive: bool = False, integer: bool = False) -> 
     return int(v) if integer else float(v)
 
 
+def _warmup(v) -> int:
+    n = _number(v, "study.simulate.warmup_cycles", integer=True)
+    if n < 0:
+        raise UserError(f"study.simulate.warmup_cycles must be 0 or more, got {v!r}")
+    return n
+
+
 def _axis(raw, i: int) -> Axis:
     where = f"study.parameters[{i}]"
     raw = _mapping(raw, where)
@@ -273,6 +284,7 @@ def parse_study(data, source: Path | None = None) -> StudySpec:
         _number(sim["cycles"], "study.simulate.cycles", positive=True, integer=True),
         rate_hz=None if sim.get("rate_hz") is None else
         _number(sim["rate_hz"], "study.simulate.rate_hz", positive=True),
+        warmup_cycles=_warmup(sim.get("warmup_cycles", DEFAULT_WARMUP_CYCLES)),
         required_life_h=_number(fat.get("required_life_h", 20000.0), "study.fatigue.required_life_h",
                                 positive=True),
         angles_deg=angles,

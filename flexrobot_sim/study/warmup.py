@@ -1,14 +1,14 @@
-"""Imported once by the pool's forkserver: runs a tiny simulation so the numba kernels are
-compiled (or loaded from numba's cache) once, and every forked worker inherits them warm
-instead of paying that cost per process. Never raises (a failing warm-up just means cold
-workers, whose own errors are recorded per configuration)."""
+"""Imported once by the pool's forkserver: loads every simulation and fatigue kernel (from numba's
+cache, which `make setup` fills; compiling them if it is cold), so every forked worker inherits
+them warm instead of paying that cost per process, whatever the study's robot layout (direct or
+recursive dynamics, prescribed joints). Never raises (a failing warm-up just means cold workers,
+whose own errors are recorded per configuration)."""
 
 try:
-    from flexrobot_sim.robot import load_robot
-    from flexrobot_sim.simulate import simulate
+    from flexrobot_sim import kernels
 
-    # a 0.6 mrad move of the default robot: the same kernels and types as any study run
-    simulate(load_robot(None, {"trajectory.waypoints": [[0.0, 0.3, -0.6], [0.0006, 0.3006, -0.6006]],
-                               "trajectory.dwell": 0.0}), cycles=1, rate_hz=200.0)
+    for _label, _run in kernels.GROUPS:
+        if _label != "model functions":      # not on a study's path
+            _run()
 except Exception:  # warming is an optimisation only
     pass

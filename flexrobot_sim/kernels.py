@@ -1,0 +1,271 @@
+"""Ahead-of-time warm-up of every numba kernel path (issue 17): `python -m flexrobot_sim.kernels`.
+
+`make setup` runs this once, so the first command afterwards loads the kernels from numba's cache
+(`cache=True`: `__pycache__` next to each source, or NUMBA_CACHE_DIR) instead of compiling them by
+surprise.  It runs the real code paths on tiny robots rather than compiling by hand-written
+signatures, so every argument type is exactly what a simulation passes:
+
+  direct and recursive dynamics (integrator, static start, feed-forward, end effector, root loads),
+  prescribed joints, the model's other entry points (energy, accelerations, gravity torques), and
+  the fatigue kernels (serial and parallel accumulator, batch rainflow, Haigh, Woehler).
+
+The kernels take no layout-dependent types (ModelData holds the robot as arrays of fixed rank,
+so one compiled signature serves 1..N links, any shape-function count and any joint kinds:
+test/test_kernels_compile.py checks the dispatchers' signature lists).  `cold_notice` tells a CLI
+whether a cold compile is about to happen (an edited kernel source), so it can say so first.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+# Cold compile seconds per group, only to announce "about N s" before a cold compile: the two
+# dynamics groups from a one-process profile on this 2-core machine with little else running
+# (267 s for both), the others half of what benchmarks/cold_start_bench.py measured under a load
+# average of ~4 (README, Performance).
+_COLD_S = {"direct dynamics": 150.0, "recursive dynamics": 110.0, "prescribed joints": 1.0,
+           "model functions": 25.0, "fatigue kernels": 30.0}
+
+
+def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -> dict:
+    """spec with a 0.6 mrad move and no dwell (a few samples), the given dynamics and prescribed joints."""
+    spec = dict(spec)
+    nj = len(spec["joints"])
+    start = spec["trajectory"]["waypoints"][0]
+    spec["trajectory"] = dict(spec["trajectory"], waypoints=[start, [s + 6e-4 for s in start]], dwell=0.0,
+                              v_max=[1.0] * nj, a_max=[4.0] * nj, j_max=[40.0] * nj)
+    spec["simulation"] = dict(spec.get("simulation") or {}, dynamics=dynamics)
+    spec["joints"] = [dict(j, prescribed=i in prescribed) for i, j in enumerate(spec["joints"])]
+    return spec
+
+
+def _chain(n_links: int, *, dynamics: str, prescribed: tuple[int, ...] = (), static_start: bool = True):
+    from .robot import parse_robot
+    from .subsystem_dynamics import elastic_chain_spec
+
+    spec = elastic_chain_spec(n_links, rigid_base=True, static_start=static_start)
+    return parse_robot(_tiny_move(spec, dynamics=dynamics, prescribed=prescribed))
+
+
+def _simulate(robot) -> None:
+    from .simulate import simulate
+
+    simulate(robot, cycles=1, rate_hz=200.0)
+
+
+def _direct() -> None:
+    _simulate(_chain(1, dynamics="direct"))
+
+
+def _recursive() -> None:
+    """The recursive stepper alone, on the Simulator's own arrays (two steps from rest): the rest of
+    a simulation's path is the direct group's, which may be compiling in parallel."""
+    from .simulate import Simulator
+
+    sim = Simulator(_chain(2, dynamics="recursive"), rate_hz=200.0, cycles=1)
+    D, g, s = sim.model.data, sim.gains, sim.robot.sim
+    z = np.zeros(D.n)
+    des = np.zeros((2, D.nj))
+    sim._stepper()(D, z.copy(), z.copy(), z.copy(), z.copy(), sim.h, 2, sim.substeps, des, des.copy(),
+                   des.copy(), des.copy(), g.kp, g.kd, g.tau_max, sim.presc, sim.Kt, sim.Ct, sim.am, sim.af,
+                   sim.beta, sim.gamma, s.newton_tol, s.max_newton)
+
+
+def _prescribed() -> None:
+    for dynamics in ("direct", "recursive"):
+        _simulate(_chain(1, dynamics=dynamics, prescribed=(0,), static_start=False))
+
+
+def _model_functions() -> None:
+    from . import stress, subsystem_dynamics
+    from .model import build_model, energy, gravity_torques
+
+    m = build_model(_chain(2, dynamics="auto"))
+    D = m.data
+    q = np.full(D.n, 1e-3)
+    dq = np.full(D.n, 1e-2)
+    tau = np.zeros(D.nj)
+    energy(q, dq, D)
+    m.accelerations(q, dq, tau)
+    m.end_effector(q)
+    gravity_torques(q[:D.nj].copy(), D)
+    subsystem_dynamics.accelerations(q, dq, tau, D)
+    stress.axial_extension(m, q, dq, dq, 0)
+    from .kinematics import body_accelerations, rigid_gravity_torques
+
+    body_accelerations(q, dq, dq, D)
+    rigid_gravity_torques(q[:D.nj].copy(), D)
+
+
+def _fatigue() -> None:
+    from flexrobot_fatigue import accumulator, haigh, rainflow, woehler
+    from flexrobot_fatigue.material import load_materials
+
+    mat = next(iter(load_materials().values()))
+    accumulator.load_kernels(mat)                       # the serial feed and result()
+    n = accumulator._PARALLEL_MIN                       # one plane: the parallel feed from this size
+    t = np.arange(n, dtype=float) * 1e-3
+    acc = accumulator.DamageAccumulator(mat, angles_deg=[0.0], haigh="goodman", miner="elementary")
+    acc.feed(t, 1e8 * np.sin(t * 50.0), np.zeros(n))
+    acc.result()
+    x = 1e8 * np.sin(np.arange(20.0))
+    rainflow.extract_cycles(x)
+    haigh.endurance_amplitude(x, mat, haigh.HAIGH_METHODS[0])
+    woehler.cycles_to_failure(np.abs(x), 1e8, 5.0, 1e6)
+    try:                                                # periodic counting (when present)
+        from flexrobot_fatigue import periodic
+    except ImportError:
+        return
+    if hasattr(periodic, "load_kernels"):
+        periodic.load_kernels()
+
+
+# (label, run): in the order `make setup` reports them
+GROUPS: list[tuple[str, Callable[[], None]]] = [
+    ("direct dynamics", _direct),
+    ("recursive dynamics", _recursive),
+    ("prescribed joints", _prescribed),
+    ("model functions", _model_functions),
+    ("fatigue kernels", _fatigue),
+]
+
+
+def dispatchers() -> dict[str, object]:
+    """Every numba dispatcher of the simulator and fatigue packages, by qualified name."""
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    import flexrobot_fatigue
+    import flexrobot_sim
+
+    found = {}
+    for pkg in (flexrobot_sim, flexrobot_fatigue):
+        for info in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
+            if info.ispkg:
+                continue
+            try:
+                mod = importlib.import_module(info.name)
+            except Exception:  # noqa: BLE001 - optional modules (rclpy nodes, review) may not import
+                continue
+            for name, obj in vars(mod).items():
+                if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mod.__name__:
+                    found[f"{mod.__name__}.{name}"] = obj
+    return found
+
+
+def _entry_points():
+    """(group, dispatcher) of the kernels a simulation calls from Python."""
+    from . import integrate, kinematics, model, stress, subsystem_dynamics
+
+    return [("direct dynamics", integrate.genalpha_run), ("direct dynamics", integrate.first_order_rhs),
+            ("direct dynamics", model.mass_and_rhs), ("direct dynamics", model.gravity_torques_series),
+            ("direct dynamics", kinematics.end_effector_series), ("direct dynamics", stress.root_loads_series),
+            ("recursive dynamics", subsystem_dynamics.genalpha_run)]
+
+
+def cold_groups() -> list[str]:
+    """The groups whose entry kernels have no fresh entry in numba's cache index (never compiled
+    here, or their source edited since): reading one small index file per kernel, no compilation."""
+    cold = []
+    for group, d in _entry_points():
+        cache = getattr(d, "_cache", None)
+        index = getattr(cache, "_cache_file", None)
+        if index is None or d.signatures:         # no cache at all, or already compiled in this process
+            continue
+        try:
+            fresh = bool(index._load_index())
+        except Exception:  # noqa: BLE001 - an unreadable index is a cold one
+            fresh = False
+        if not fresh and group not in cold:
+            cold.append(group)
+    return cold
+
+
+_announced = False
+
+
+def cold_notice(stream=None) -> None:
+    """Print once "compiling simulation kernels (once, about N s)" when a simulation is about to
+    compile its kernels (cold cache), so that the wait is explained before it starts."""
+    global _announced
+    if _announced:
+        return
+    cold = cold_groups()
+    if cold:
+        _announced = True
+        eta = sum(_COLD_S[g] for g in cold)
+        print(f"compiling simulation kernels (once, about {eta:.0f} s)", file=stream or sys.stderr, flush=True)
+
+
+def _run_groups(numbers: list[int], out) -> None:
+    global _announced
+    _announced = True               # these progress lines say it already: no cold_notice
+    for i in numbers:
+        label, run = GROUPS[i - 1]
+        print(f"compiling simulation kernels: {i}/{len(GROUPS)} {label} ...", file=out, flush=True)
+        t = time.perf_counter()
+        run()
+        print(f"compiling simulation kernels: {i}/{len(GROUPS)} {label} done in {time.perf_counter() - t:.1f} s",
+              file=out, flush=True)
+
+
+# The two halves of a parallel warm-up (group numbers): the direct group compiles the kernels every
+# simulation shares, the other half everything else, so two cores split the work about evenly.
+_HALVES = ([1], [2, 5, 4])
+
+
+def warm_up(stream=None, *, jobs: int | None = None) -> float:
+    """Compile (or load from cache) every kernel path, one progress line per group; returns seconds.
+    jobs > 1: the halves in two processes (numba's cache files are written atomically), then
+    every group once more here, from the cache, to check that nothing is left to compile."""
+    import os
+    import subprocess
+
+    out = stream or sys.stdout
+    jobs = min(2, os.cpu_count() or 1) if jobs is None else jobs
+    t0 = time.perf_counter()
+    global _announced
+    _announced = True
+    if jobs > 1:
+        procs = [subprocess.Popen([sys.executable, "-m", "flexrobot_sim.kernels", "--groups",
+                                   ",".join(map(str, half))]) for half in _HALVES]
+        codes = [p.wait() for p in procs]
+        if any(codes):
+            raise RuntimeError(f"kernel warm-up failed (exit codes {codes})")
+        t = time.perf_counter()
+        for _, run in GROUPS:
+            run()
+        print(f"compiling simulation kernels: checked, all loaded from the cache in {time.perf_counter() - t:.1f} s",
+              file=out, flush=True)
+    else:
+        _run_groups(list(range(1, len(GROUPS) + 1)), out)
+    total = time.perf_counter() - t0
+    print(f"compiling simulation kernels: all {len(GROUPS)} groups in {total:.1f} s", file=out, flush=True)
+    return total
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m flexrobot_sim.kernels", description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=None, help="processes (default: up to 2, the cores)")
+    ap.add_argument("--groups", default=None, help=argparse.SUPPRESS)     # a worker of warm_up
+    args = ap.parse_args(argv)
+    if args.groups:
+        _run_groups([int(x) for x in args.groups.split(",")], sys.stdout)
+    else:
+        warm_up(jobs=args.jobs)
+    return 0
+
+
+if __name__ == "__main__":
+    # run in the imported module, not this __main__ copy: simulate.py's cold_notice reads its state
+    from flexrobot_sim.kernels import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,146 @@
+"""Issue 17: compile once at set-up, never by surprise.
+
+After flexrobot_sim.kernels' warm-up, robots of any layout (1..3 elastic links, other shape-function
+counts and kinds, prescribed joints, direct or recursive dynamics, other fatigue variants) run on
+the kernels already compiled: no numba dispatcher gains a signature.  A kernel argument whose numba
+type depended on the layout (an array rank, a dtype, a non-contiguous view, a tuple length) would
+add one here.  The cold-cache notice is checked on an empty NUMBA_CACHE_DIR without compiling."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flexrobot_sim import kernels
+from flexrobot_sim.robot import load_robot, parse_robot
+from flexrobot_sim.simulate import simulate
+from flexrobot_sim.subsystem_dynamics import elastic_chain_spec
+
+_TINY = {"trajectory.waypoints": [[0.0, 0.3, -0.6], [0.0006, 0.3006, -0.6006]], "trajectory.dwell": 0.0}
+
+
+@pytest.fixture(scope="module")
+def warm():
+    for _, run in kernels.GROUPS:
+        run()
+    return {name: list(d.signatures) for name, d in kernels.dispatchers().items()}
+
+
+def _chain(n_links, *, shapes=(3, 3, 2), kind="poly", prescribed=(), dynamics="auto", rigid_base=False):
+    spec = elastic_chain_spec(n_links, shapes=shapes, kind=kind, rigid_base=rigid_base)
+    return parse_robot(kernels._tiny_move(spec, dynamics=dynamics, prescribed=prescribed))
+
+
+def _layouts():
+    yield "default robot, auto (recursive)", load_robot(None, dict(_TINY))
+    yield "default robot, direct, v=4 w=2 theta=1", load_robot(None, {
+        **_TINY, "simulation.dynamics": "direct", "simulation.shape_functions.v": 4,
+        "simulation.shape_functions.w": 2, "simulation.shape_functions.theta": 1})
+    yield "default robot, recursive, prescribed base, eigen shapes", load_robot(None, {
+        **_TINY, "simulation.dynamics": "recursive", "joints.1.prescribed": True,
+        "simulation.shape_functions.kind": "eigen", "simulation.static_start": False})
+    yield "1 link, auto (direct)", _chain(1)
+    yield "1 link, prescribed, S235-like shapes (1, 1, 1)", _chain(1, shapes=(1, 1, 1), prescribed=(0,))
+    yield "1 link, recursive, 5 shape functions each", _chain(1, shapes=(5, 5, 5), dynamics="recursive")
+    yield "3 links, recursive, rigid base", _chain(3, shapes=(2, 3, 1), rigid_base=True)
+    yield "3 links, direct, two prescribed joints", _chain(3, prescribed=(0, 2), dynamics="direct")
+
+
+def _new_signatures(before):
+    grown = {}
+    for name, d in kernels.dispatchers().items():
+        new = [s for s in d.signatures if s not in before.get(name, [])]
+        if new:
+            grown[name] = new
+    return grown
+
+
+def test_warm_up_compiles_the_entry_kernels(warm):
+    for group, d in kernels._entry_points():
+        assert d.signatures, f"{group}: {d.py_func.__qualname__} was not compiled by the warm-up"
+
+
+@pytest.mark.parametrize("label, robot", list(_layouts()), ids=lambda x: x if isinstance(x, str) else "")
+def test_no_kernel_specialises_on_the_robot_layout(warm, label, robot):
+    r = simulate(robot, cycles=1, rate_hz=200.0)
+    assert np.all(np.isfinite(r.sigma_pa)) and r.t_s.size >= 2
+    grown = _new_signatures(warm)
+    assert not grown, f"{label}: new numba signatures (a layout-dependent kernel type): {grown}"
+
+
+def test_model_entry_points_of_other_layouts_reuse_the_kernels(warm):
+    from flexrobot_sim import subsystem_dynamics
+    from flexrobot_sim.model import build_model
+
+    for robot in (_chain(1, shapes=(2, 1, 1)), _chain(3)):
+        m = build_model(robot)
+        D = m.data
+        q = np.zeros(D.n)
+        m.energy(q, q)
+        m.accelerations(q, q, np.zeros(D.nj))
+        subsystem_dynamics.accelerations(q, q, np.zeros(D.nj), D)
+    assert not _new_signatures(warm)
+
+
+def test_fatigue_variants_reuse_the_kernels(warm):
+    from flexrobot_fatigue.accumulator import DamageAccumulator
+    from flexrobot_fatigue.haigh import HAIGH_METHODS
+    from flexrobot_fatigue.material import get_material
+    from flexrobot_fatigue.woehler import MINER_VARIANTS
+
+    t = np.arange(50.0) * 1e-3
+    for haigh in HAIGH_METHODS:
+        for miner in MINER_VARIANTS:
+            acc = DamageAccumulator(get_material("S355"), angles_deg=[0.0, 30.0, 60.0], haigh=haigh, miner=miner)
+            acc.feed(t, 3e8 * np.sin(40 * t), 1e8 * np.cos(40 * t))
+            acc.result()
+    assert not _new_signatures(warm)
+
+
+def _python(code: str, cache_dir: str | None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    if cache_dir is None:
+        env.pop("NUMBA_CACHE_DIR", None)
+    else:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_cold_cache_is_announced_once_before_compiling(tmp_path):
+    code = ("from flexrobot_sim import kernels; print(kernels.cold_groups()); "
+            "kernels.cold_notice(); kernels.cold_notice()")
+    p = _python(code, str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    assert "direct dynamics" in p.stdout and "recursive dynamics" in p.stdout
+    lines = [s for s in p.stderr.splitlines() if s.startswith("compiling simulation kernels")]
+    assert len(lines) == 1 and "(once, about" in lines[0], p.stderr
+    assert not list(tmp_path.rglob("*.nbc"))          # the check compiled nothing
+
+
+def test_warm_cache_is_not_announced(warm):
+    code = "from flexrobot_sim import kernels; print(kernels.cold_groups()); kernels.cold_notice()"
+    p = _python(code, os.environ.get("NUMBA_CACHE_DIR"))
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]" and "compiling" not in p.stderr
+
+
+def test_study_progress_shows_at_once_and_its_eta_leaves_out_the_first_result(monkeypatch):
+    """A cold first configuration (100 s of compiling) must not inflate the ETA of the others (1 s each)."""
+    import io
+    from types import SimpleNamespace
+
+    from flexrobot_sim.study import runner
+
+    clock = iter([0.0, 100.0, 101.0, 102.0])
+    monkeypatch.setattr(runner, "time", SimpleNamespace(perf_counter=lambda: next(clock)))
+    out = io.StringIO()
+    p = runner.Progress(stream=out, enabled=False).stage("simulate", 10)
+    assert out.getvalue().splitlines() == ["simulate: [0/10] started"]     # before any result
+    for c in range(3):
+        p.advance(f"c={c}")
+    lines = out.getvalue().splitlines()
+    assert "ETA after the next result" in lines[1]
+    assert lines[2].endswith("(elapsed 101.0 s, ETA 8 s)")      # 1 s per result x 8 left
+    assert lines[3].endswith("(elapsed 102.0 s, ETA 7 s)")      # not 102 / 3 x 7 = 238 s
