@@ -35,6 +35,18 @@ def _cycle(x1, x2, sigma_W, M, R_m, k, N_D, haigh, miner):
     return damage_per_cycle(sigma_a, sigma_D, k, N_D, miner), util
 
 
+@njit(cache=True, error_model="numpy")
+def _half_cycles(st, ns, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner):
+    """(D, C, U) plus each range of the reversals st[:ns] counted as a half cycle (ASTM E1049-85,
+    the residue's last step)."""
+    for j in range(ns - 1):
+        dd, u = _cycle(st[j], st[j + 1], sigma_W, M, R_m, k, N_D, haigh, miner)
+        D += 0.5 * dd
+        C += 0.5
+        U = max(U, u)
+    return D, C, U
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _push(st, rg, ns, v, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor):
     """Push reversal v onto the stack st[:ns] (rg[j] = |st[j] - st[j-1]|) and count per ASTM
@@ -172,12 +184,7 @@ def _finish(stacks, ranges, nstack, pending, direction, damage, cycles, util, si
         C = C_out[p]
         U = U_out[p]
         ns, D, C, U = _push(tmp, tmpr, ns, pending[p], D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
-        for j in range(ns - 1):
-            # the residue as half cycles (ASTM E1049-85 rainflow counting, last step)
-            dd, u = _cycle(tmp[j], tmp[j + 1], sigma_W, M, R_m, k, N_D, haigh, miner)
-            D += 0.5 * dd
-            C += 0.5
-            U = max(U, u)
+        D, C, U = _half_cycles(tmp, ns, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner)   # the residue
         D_out[p] = D
         C_out[p] = C
         U_out[p] = U
@@ -224,12 +231,8 @@ def _periodic_planes(sigma, tau, a, b, sigma_W, M, R_m, k, N_D, haigh, miner):
             prev = x
         if d != 0:
             ns, D, C, U = _push(st, rg, ns, prev, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
-            for j in range(ns - 1):
-                # what is left is the second half of the largest cycle (its first half was counted)
-                dd, u = _cycle(st[j], st[j + 1], sigma_W, M, R_m, k, N_D, haigh, miner)
-                D += 0.5 * dd
-                C += 0.5
-                U = max(U, u)
+            # what is left is the second half of the largest cycle (its first half was counted)
+            D, C, U = _half_cycles(st, ns, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner)
         D_out[p] = D
         C_out[p] = C
         U_out[p] = U

@@ -48,13 +48,15 @@ def is_mcap(path) -> bool:
         return False
 
 
-def read_stress_series(path, *, allow_truncated: bool = False) -> StressSeries:
+def read_stress_series(path, *, allow_truncated: bool = False,
+                       truncated_hint: str = "pass --allow-truncated to analyse them") -> StressSeries:
     """The stress series of every critical point in the MCAP at path (see the module docstring).
 
     UserError (one line naming the file and the problem) for: a missing or empty file, a file
     that is not MCAP, a foreign MCAP without the stress topic or with another type, no stress
     messages, inconsistent channels, non-finite stresses, time not increasing, and a truncated
-    file unless allow_truncated (then .truncated is set and .messages_read says how much was read).
+    file unless allow_truncated (then .truncated is set and .messages_read says how much was read;
+    truncated_hint ends the error: what the caller's user can do about it).
     """
     from .mcap_reader import read_mcap
 
@@ -64,7 +66,7 @@ def read_stress_series(path, *, allow_truncated: bool = False) -> StressSeries:
     if p.is_dir():
         raise UserError(f"input {str(p)!r} is a directory, not an MCAP file")
     records = read_mcap(p, {topics.STRESS, topics.TASK_CYCLE}, allow_truncated=allow_truncated, what=topics.STRESS,
-                        hint="pass --allow-truncated to analyse them")
+                        hint=truncated_hint)
     schemas, channels, truncated = records.schemas, records.channels, records.truncated
     messages = records.of_topic(topics.STRESS)
     stress_channels = [c for c in channels.values() if c.topic == topics.STRESS]

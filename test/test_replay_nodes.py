@@ -193,3 +193,15 @@ def test_review_of_a_truncated_file_keeps_the_recorded_materials_and_says_so(tmp
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_fatigue_node_refuses_a_truncated_replay_file_naming_what_to_do(ros_env, tmp_path, run_mcap):
+    cut = cut_in_half(run_mcap, tmp_path / "cut.mcap")
+    fat = NodeProcess("fatigue_node", {"miner": MINER, "replay_file": str(cut)}, ros_env, tmp_path)
+    with nodes_stopped(fat):
+        assert fat.wait(120) == 2, fat.log
+    errors = [line for line in fat.log.splitlines() if line.startswith("[ERROR]")]
+    assert len(errors) == 1 and str(cut) in errors[0], fat.log
+    # the node has no --allow-truncated option: it points to the command that has one
+    assert "`flexrobot fatigue --allow-truncated FILE`" in errors[0] and "pass --allow-truncated" not in errors[0]
+    assert "Traceback" not in fat.log

@@ -241,7 +241,9 @@ class FatigueNode:
     def _replay(self) -> None:
         from flexrobot_fatigue.replay import read_stress_series
 
-        series = read_stress_series(self.replay_file)
+        # the node has no allow_truncated: a cut recording is analysed by the CLI on request
+        series = read_stress_series(self.replay_file, truncated_hint="analyse its intact messages with "
+                                    "`flexrobot fatigue --allow-truncated FILE`")
         self.core.point_materials = dict(series.point_materials)
         t_ns = np.rint(series.t_s * 1e9).astype(np.int64)
         self.core._new_run(series.point_names)
