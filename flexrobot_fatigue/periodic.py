@@ -64,20 +64,10 @@ def last_cycle(t_s, cycle_end_s) -> tuple[np.ndarray, float]:
     cycles end at cycle_end_s (the /flexrobot/task_cycle stamps): the samples in
     (previous end, last end], the first cycle from the first sample. UserError when no cycle end
     lies within the samples."""
-    t = np.asarray(t_s, dtype=np.float64)
-    half = _half_step_s(t)
-    ends = np.sort(np.asarray(cycle_end_s, dtype=np.float64))
-    ends = ends[(ends <= t[-1] + half) & (ends > t[0] + half)] if t.size else ends[:0]
-    if ends.size == 0:
+    windows = cycle_windows(t_s, cycle_end_s)
+    if not windows:
         raise UserError("the run has no complete task cycle within its samples")
-    end = float(ends[-1])
-    if ends.size >= 2:
-        start = float(ends[-2])
-        idx = np.flatnonzero((t > start + half) & (t <= end + half))
-    else:
-        start = float(t[0])
-        idx = np.flatnonzero(t <= end + half)
-    return idx, end - start
+    return windows[-1]
 
 
 def cycle_windows(t_s, cycle_end_s) -> list[tuple[np.ndarray, float]]:
