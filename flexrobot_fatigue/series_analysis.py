@@ -68,9 +68,13 @@ def analyse(series, materials: dict, *, periodic: bool, angles_deg=None, haigh="
         raise UserError(f"{series.source or 'the series'}: no complete task cycle within its samples")
     kw = dict(angles_deg=angles_deg, haigh=haigh, miner=miner)
 
+    def period_of_point(j, idx, t_cycle_s):
+        p = series.point_names[j]
+        return analyse_period(series.sigma_pa[idx, j], series.tau_pa[idx, j], materials[p], t_cycle_s=t_cycle_s,
+                              name=p, **kw)
+
     def period(idx, t_cycle_s):
-        return [analyse_period(series.sigma_pa[idx, j], series.tau_pa[idx, j], materials[p], t_cycle_s=t_cycle_s,
-                               name=p, **kw) for j, p in enumerate(series.point_names)]
+        return [period_of_point(j, idx, t_cycle_s) for j in range(len(series.point_names))]
 
     change = None
     if not periodic:
@@ -81,9 +85,8 @@ def analyse(series, materials: dict, *, periodic: bool, angles_deg=None, haigh="
         idx, t_cycle = windows[-1]
         results = period(idx, t_cycle)
         if len(windows) >= 2:
-            before = period(*windows[-2])
             i, d_last = _critical_damage(results)
-            d_prev = before[i].damage
+            d_prev = period_of_point(i, *windows[-2]).damage    # the criterion needs the critical point only
             top = max(d_last, d_prev)
             change = abs(d_last - d_prev) / top if top > 0 else 0.0
     else:

@@ -8,10 +8,17 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
-from test_ros_support import MODULES, SIM_PARAMS, NodeProcess, decode_everything, nodes_stopped, sim_wait
+from test_ros_support import (
+    MODULES,
+    SIM_PARAMS,
+    NodeProcess,
+    decode_everything,
+    launch_and_interrupt,
+    nodes_stopped,
+    sim_wait,
+)
 
 from flexrobot_fatigue import topics
 
@@ -145,27 +152,10 @@ def test_launch_in_the_background_stops_on_sigint_and_writes_nothing_into_the_cw
     work.mkdir()
     params = tmp_path / "nodes.yaml"
     params.write_text(json.dumps({"sim_node": {"ros__parameters": {"real_time_factor": 1.0, "cycles": 0}}}))
-    launch = subprocess.Popen([sys.executable, "-m", "flexrobot_sim.cli", "launch", "--params", str(params),
-                               "--record"], env=env, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    lines = []
-    try:
-        for line in launch.stdout:
-            lines.append(line)
-            if "[sim_node]" in line and "simulating" in line:
-                break
-        time.sleep(1.0)
-        launch.send_signal(signal.SIGINT)
-        rest, _ = launch.communicate(timeout=90)
-    finally:
-        if launch.poll() is None:                  # (SIGTERM: launch then stops its nodes too)
-            launch.send_signal(signal.SIGTERM)
-            try:
-                launch.wait(60)
-            except subprocess.TimeoutExpired:
-                launch.kill()
-    text = "".join(lines) + rest
-    assert launch.returncode == 0, text
+    # a shell's `&`: SIGINT ignored in the child
+    code, text = launch_and_interrupt(["--params", str(params), "--record"], env, cwd=work,
+                                      preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    assert code == 0, text
     assert "Ctrl-C: stopping the graph" in text
     data = tmp_path / "data"
     recorded = list(data.glob("flexrobot_*.mcap"))

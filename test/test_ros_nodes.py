@@ -15,6 +15,7 @@ from test_ros_support import (
     collect,
     decode_everything,
     fatigue_values,
+    launch_and_interrupt,
     mcap_messages,
     nodes_stopped,
     ros_node,
@@ -263,23 +264,8 @@ def test_launch_ctrl_c_stops_every_node_cleanly(ros_env, tmp_path):
         "sim_node": {"ros__parameters": {"real_time_factor": 1.0, "cycles": 0}},
         "lifetime_monitor": {"ros__parameters": {"state_file": str(tmp_path / "life.json")}}}))
     out = tmp_path / "run.mcap"
-    launch = subprocess.Popen([sys.executable, "-m", "flexrobot_sim.cli", "launch", "--params", str(params),
-                               "--record", str(out)], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True)
-    lines = []
-    try:
-        for line in launch.stdout:
-            lines.append(line)
-            if "[sim_node]" in line and "simulating" in line:
-                break
-        time.sleep(1.0)
-        launch.send_signal(signal.SIGINT)                    # what Ctrl-C in the terminal sends
-        rest, _ = launch.communicate(timeout=90)
-    finally:
-        if launch.poll() is None:
-            launch.kill()
-    text = "".join(lines) + rest
-    assert launch.returncode == 0, text
+    code, text = launch_and_interrupt(["--params", str(params), "--record", str(out)], ros_env)
+    assert code == 0, text
     assert "Ctrl-C: stopping the graph" in text
     for what in ("[recorder_node]", "closed"), ("[lifetime_monitor]", "stopped"), ("[fatigue_node]", "final"):
         assert any(what[0] in line and what[1] in line for line in text.splitlines()), what

@@ -196,3 +196,34 @@ def sim_wait(stress: int, task_cycle: int, recorder: bool) -> list[str]:
     if recorder:
         spec += [f"{t}=1" for t in topics.SIM_TOPICS if t not in (topics.STRESS, topics.TASK_CYCLE)]
     return spec
+
+
+def launch_and_interrupt(launch_args: list[str], env: dict, *, cwd=None, preexec_fn=None) -> tuple[int, str]:
+    """`flexrobot launch ARGS` until its sim node reports "simulating", 1 s more, then SIGINT (what
+    Ctrl-C sends); (exit code, everything it printed). A launch still running after 90 s gets
+    SIGTERM (it then stops its nodes too), then is killed."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    launch = subprocess.Popen([sys.executable, "-m", "flexrobot_sim.cli", "launch", *launch_args], env=env,
+                              cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              preexec_fn=preexec_fn)
+    lines, rest = [], ""
+    try:
+        for line in launch.stdout:
+            lines.append(line)
+            if "[sim_node]" in line and "simulating" in line:
+                break
+        time.sleep(1.0)
+        launch.send_signal(signal.SIGINT)
+        rest, _ = launch.communicate(timeout=90)
+    finally:
+        if launch.poll() is None:
+            launch.send_signal(signal.SIGTERM)
+            try:
+                launch.wait(60)
+            except subprocess.TimeoutExpired:
+                launch.kill()
+    return launch.returncode, "".join(lines) + rest
