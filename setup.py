@@ -37,7 +37,7 @@ setup(
     cmdclass={"install_data": InstallData},
     version=VERSION,
     description="Elastic-link robot design from representative load cases, with fatigue lifetime",
-    packages=find_packages(include=["flexrobot_sim", "flexrobot_sim.*", "flexrobot_fatigue", "flexrobot_fatigue.*"]),
+    packages=find_packages(include=["flexrobot_common", "flexrobot_common.*", "flexrobot_sim", "flexrobot_sim.*", "flexrobot_fatigue", "flexrobot_fatigue.*"]),
     python_requires=">=3.11",
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

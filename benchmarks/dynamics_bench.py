@@ -1,5 +1,5 @@
-"""Forward dynamics of elastic chains: the O(n) subsystem recursion (flexrobot_sim.subsystem_dynamics)
-against the direct form M(q) ddq = rhs (flexrobot_sim.model), side by side in one run.
+"""Forward dynamics of elastic chains: the O(n) subsystem recursion (flexrobot_sim.dynamics.subsystem_dynamics)
+against the direct form M(q) ddq = rhs (flexrobot_sim.dynamics.model), side by side in one run.
 
     .venv/bin/python benchmarks/dynamics_bench.py [--links 1,2,3,5,10,20] [--shapes 3,3,2]
 
@@ -21,10 +21,10 @@ import time
 import numpy as np
 from numba import njit
 
-from flexrobot_sim import integrate
-from flexrobot_sim import model as direct
-from flexrobot_sim import subsystem_dynamics as sd
-from flexrobot_sim.control import feedforward
+from flexrobot_sim.dynamics import integrate
+from flexrobot_sim.dynamics import model as direct
+from flexrobot_sim.dynamics import subsystem_dynamics as sd
+from flexrobot_sim.dynamics.control import feedforward
 from flexrobot_sim.simulate import Simulator
 
 

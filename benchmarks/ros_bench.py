@@ -32,7 +32,7 @@ import yaml
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from flexrobot_fatigue import cdr, topics  # noqa: E402
+from flexrobot_common import cdr, topics  # noqa: E402
 from flexrobot_fatigue.nodes.common import stream_qos  # noqa: E402
 from flexrobot_sim.nodes.sim_node import CHUNK_S  # noqa: E402
 from flexrobot_sim.streams import DEFAULT_BATCH  # noqa: E402

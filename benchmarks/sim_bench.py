@@ -24,11 +24,11 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-from flexrobot_sim.integrate import radau_reference  # noqa: E402
-from flexrobot_sim.model import build_model, mass_and_rhs  # noqa: E402
+from flexrobot_sim.dynamics.integrate import radau_reference  # noqa: E402
+from flexrobot_sim.dynamics.model import build_model, mass_and_rhs  # noqa: E402
+from flexrobot_sim.dynamics.stress import root_loads_series, stresses  # noqa: E402
 from flexrobot_sim.robot import load_robot, parse_robot  # noqa: E402
 from flexrobot_sim.simulate import Simulator, simulate  # noqa: E402
-from flexrobot_sim.stress import root_loads_series, stresses  # noqa: E402
 
 
 def best_of(fn, repeat=3):
@@ -145,8 +145,8 @@ def main():
 
 
 def _acc(sim, t, q, v):
-    from flexrobot_sim.control import feedforward
-    from flexrobot_sim.integrate import first_order_rhs
+    from flexrobot_sim.dynamics.control import feedforward
+    from flexrobot_sim.dynamics.integrate import first_order_rhs
 
     g = sim.gains
     qd, dqd, ddqd = (x[0] for x in sim.desired(np.array([t])))

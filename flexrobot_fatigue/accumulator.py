@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from .cutting_plane import as_angles_deg, plane_coefficients
-from .errors import UserError
+from flexrobot_common.errors import UserError
 from .haigh import HAIGH_METHODS, endurance_amplitude_scalar, haigh_code, lowest_endurance_amplitude
 from .lifetime import PointLifetime, summarise
 from .material import Material

@@ -60,9 +60,9 @@ def load_series(path: str, *, allow_truncated: bool = False):
     from pathlib import Path
 
     from .csv_input import read_stress_csv
-    from .errors import UserError
+    from flexrobot_common.errors import UserError
     from .replay import is_mcap, read_stress_series
-    from .user_file import MAX_RECORDING_BYTES, MAX_TABLE_BYTES, checked_regular_file
+    from flexrobot_common.user_file import MAX_RECORDING_BYTES, MAX_TABLE_BYTES, checked_regular_file
 
     p = Path(path)
     suffix = p.suffix.lower()
@@ -81,7 +81,7 @@ def analyse_series(series, *, materials_path=None, material=None, angles_deg=Non
                    miner="original", periodic: bool = False):
     """series_analysis.SeriesAnalysis of every point of a StressSeries (periodic: the last task
     cycle as the steady state, else the whole history)."""
-    from .errors import UserError
+    from flexrobot_common.errors import UserError
     from .material import DEFAULT_MATERIAL, load_materials
     from .series_analysis import analyse
 
@@ -127,8 +127,8 @@ def print_table(analysis, title: str) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from .command import stdout_closed
-    from .human import seconds_text
+    from flexrobot_common.command import stdout_closed
+    from flexrobot_common.human import seconds_text
 
     table = Table(title=escape(title), title_justify="left")
     for col, justify in (("point", "left"), ("material", "left"),
@@ -176,7 +176,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(to_json(analysis), allow_nan=False))
     else:
-        from .human import seconds_text
+        from flexrobot_common.human import seconds_text
 
         how = (f"periodic steady state of the last task cycle (t_cycle {seconds_text(analysis.t_cycle_s)} s)" if periodic
                else "whole history, residue as half cycles")
@@ -187,7 +187,7 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     """Standalone entry (`python -m flexrobot_fatigue.cli fatigue INPUT ...`), same contract as flexrobot."""
-    from .command import run_command
+    from flexrobot_common.command import run_command
 
     parser = argparse.ArgumentParser(prog="flexrobot")
     register(parser.add_subparsers(dest="command", required=True))

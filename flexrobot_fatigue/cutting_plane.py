@@ -11,7 +11,7 @@ apart are the same plane; phi and phi + 90 deg carry opposite tau_phi.
 
 import numpy as np
 
-from .errors import UserError
+from flexrobot_common.errors import UserError
 
 DEFAULT_ANGLES = (0.0, 180.0, 1.0)    # start, stop (exclusive), step in degrees: 180 planes
 

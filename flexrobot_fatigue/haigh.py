@@ -24,7 +24,7 @@ sigma_W for compressive mean stress (no credit taken for compression).
 import numpy as np
 from numba import njit
 
-from .errors import UserError
+from flexrobot_common.errors import UserError
 
 HAIGH_METHODS = ("fkm", "goodman")
 FKM, GOODMAN = 0, 1

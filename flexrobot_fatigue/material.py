@@ -11,9 +11,9 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .errors import UserError
-from .paths import config_file
-from .yaml_file import read_yaml
+from flexrobot_common.errors import UserError
+from flexrobot_common.paths import config_file
+from flexrobot_common.yaml_file import read_yaml
 
 DEFAULT_MATERIAL = "S355"     # used when neither --material nor the MCAP names one
 

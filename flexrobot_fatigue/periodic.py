@@ -21,7 +21,7 @@ import numpy as np
 
 from .accumulator import _periodic_planes, _series
 from .cutting_plane import as_angles_deg, plane_coefficients
-from .errors import UserError
+from flexrobot_common.errors import UserError
 from .haigh import haigh_code
 from .lifetime import PointLifetime, summarise
 from .material import Material

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import topics
-from .errors import UserError
-from .mcap_reader import MAGIC as _MCAP_MAGIC
+from flexrobot_common import topics
+from flexrobot_common.errors import UserError
+from flexrobot_common.mcap_reader import MAGIC as _MCAP_MAGIC
 
 STRESS_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
@@ -58,7 +58,7 @@ def read_stress_series(path, *, allow_truncated: bool = False,
     file unless allow_truncated (then .truncated is set and .messages_read says how much was read;
     truncated_hint ends the error: what the caller's user can do about it).
     """
-    from .mcap_reader import read_mcap
+    from flexrobot_common.mcap_reader import read_mcap
 
     p = Path(path)
     if not p.exists():
@@ -96,7 +96,7 @@ def read_stress_series(path, *, allow_truncated: bool = False,
 def task_cycle_ends(messages, path) -> np.ndarray | None:
     """Sorted cycle end times [s] of the topics.TASK_CYCLE messages (std_msgs/Header, stamp = the
     end of the cycle); None when the run marks no task cycle."""
-    from . import cdr
+    from flexrobot_common import cdr
 
     if not messages:
         return None
@@ -114,7 +114,7 @@ def _decode_one(k, message, decode, path):
     numpy CDR decoder for uniform batches, mcap_ros2's generic decoder for anything else."""
     from mcap.exceptions import McapError
 
-    from . import cdr
+    from flexrobot_common import cdr
 
     try:
         tr = cdr.decode_trajectory(message.data)

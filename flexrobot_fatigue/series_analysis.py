@@ -16,7 +16,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from .errors import UserError
+from flexrobot_common.errors import UserError
 from .lifetime import PointLifetime, analyse_point
 from .periodic import analyse_period, cycle_windows, period_of_table
 from .static_strength import FAILS, StaticStrength, static_strength

@@ -18,7 +18,7 @@ import json
 import os
 from pathlib import Path
 
-from .errors import UserError
+from flexrobot_common.errors import UserError
 
 FORMAT = "flexrobot.state"
 
@@ -70,7 +70,7 @@ def check_writable(path) -> None:
 def load_state(path) -> dict | None:
     """The saved state, or None when there is none yet; UserError when the file is damaged or
     is no file to read (user_file.read_user_text: a regular file of bounded size, UTF-8)."""
-    from .user_file import read_user_text
+    from flexrobot_common.user_file import read_user_text
 
     p = Path(path)
     if not os.path.lexists(p):

@@ -13,7 +13,7 @@ A zero endurance amplitude (Goodman at sigma_m >= R_m) gives N = 0, i.e. infinit
 import numpy as np
 from numba import njit
 
-from .errors import UserError
+from flexrobot_common.errors import UserError
 
 MINER_VARIANTS = ("original", "elementary", "haibach")
 ORIGINAL, ELEMENTARY, HAIBACH = 0, 1, 2

@@ -23,8 +23,8 @@ import yaml
 import zstandard
 from mcap.writer import CompressionType, Writer
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_fatigue.output_file import atomic_output, final_name
+from flexrobot_common.errors import UserError
+from flexrobot_common.output_file import atomic_output, final_name
 
 ROS_DISTRO = "jazzy"
 BAG_METADATA_VERSION = 9

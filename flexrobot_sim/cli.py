@@ -4,7 +4,7 @@ Each subcommand module offers `register(subparsers)`, which adds its parser and 
 `func=run`; heavy imports happen inside `run`, so `flexrobot --help` stays quick.
 A user mistake (UserError, or a file that cannot be opened) ends in one line on stderr
 and exit code 2, a failing output write in one line and exit code 1, never a traceback
-(flexrobot_fatigue.command).
+(flexrobot_common.command).
 """
 
 import argparse
@@ -12,7 +12,7 @@ import importlib
 import sys
 from importlib.metadata import PackageNotFoundError, version
 
-from flexrobot_fatigue.command import EXIT_USAGE, run_command
+from flexrobot_common.command import EXIT_USAGE, run_command
 
 # Modules holding the subcommands, in the order `--help` lists them.
 SUBCOMMAND_MODULES = (

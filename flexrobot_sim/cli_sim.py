@@ -14,8 +14,8 @@ import math
 import sys
 import time
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_fatigue.human import seconds_text
+from flexrobot_common.errors import UserError
+from flexrobot_common.human import seconds_text
 
 from .review.live import add_rerun_argument
 
@@ -24,8 +24,8 @@ def _checked_output(args):
     """The -o path once it is fit to write (ends in .mcap, is no input, its directory exists)."""
     if not args.output:
         return None
-    from flexrobot_fatigue.output_file import check_output
-    from flexrobot_fatigue.paths import config_file
+    from flexrobot_common.output_file import check_output
+    from flexrobot_common.paths import config_file
 
     from .robot import DEFAULT_ROBOT
 
@@ -154,7 +154,7 @@ def _parse_pose(text: str | None):
 
 
 def run_modes(args) -> int:
-    from .modes import robot_modes
+    from .dynamics.modes import robot_modes
     from .robot import load_robot
 
     if args.count < 1:

@@ -44,8 +44,8 @@ def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -
 
 
 def _chain(n_links: int, *, dynamics: str, prescribed: tuple[int, ...] = (), static_start: bool = True):
+    from .dynamics.subsystem_dynamics import elastic_chain_spec
     from .robot import parse_robot
-    from .subsystem_dynamics import elastic_chain_spec
 
     spec = elastic_chain_spec(n_links, rigid_base=True, static_start=static_start)
     return parse_robot(_tiny_move(spec, dynamics=dynamics, prescribed=prescribed))
@@ -81,8 +81,8 @@ def _prescribed() -> None:
 
 
 def _model_functions() -> None:
-    from . import stress, subsystem_dynamics
-    from .model import build_model, energy, gravity_torques
+    from .dynamics import stress, subsystem_dynamics
+    from .dynamics.model import build_model, energy, gravity_torques
 
     m = build_model(_chain(2, dynamics="auto"))
     D = m.data
@@ -95,7 +95,7 @@ def _model_functions() -> None:
     gravity_torques(q[:D.nj].copy(), D)
     subsystem_dynamics.accelerations(q, dq, tau, D)
     stress.axial_extension(m, q, dq, dq, 0)
-    from .kinematics import body_accelerations, rigid_gravity_torques
+    from .dynamics.kinematics import body_accelerations, rigid_gravity_torques
 
     body_accelerations(q, dq, dq, D)
     rigid_gravity_torques(q[:D.nj].copy(), D)
@@ -161,7 +161,7 @@ def dispatchers() -> dict[str, object]:
 
 def _entry_points():
     """(group, dispatcher) of the kernels a simulation calls from Python."""
-    from . import integrate, kinematics, model, stress, subsystem_dynamics
+    from .dynamics import integrate, kinematics, model, stress, subsystem_dynamics
 
     return [("direct dynamics", integrate.genalpha_run), ("direct dynamics", integrate.first_order_rhs),
             ("direct dynamics", model.mass_and_rhs), ("direct dynamics", model.gravity_torques_series),

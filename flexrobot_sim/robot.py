@@ -24,12 +24,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_fatigue.paths import config_file
-from flexrobot_fatigue.yaml_file import read_yaml
+from flexrobot_common.errors import UserError
+from flexrobot_common.paths import config_file
+from flexrobot_common.yaml_file import read_yaml
 
-from . import shape_functions
-from .gearbox import Gearbox
+from .dynamics import shape_functions
+from .dynamics.gearbox import Gearbox
 from .trajectory import _validate_waypoints
 
 DEFAULT_ROBOT = "robot.yaml"
@@ -106,7 +106,7 @@ class Link:
     length_m: float
     offset_m: np.ndarray
     material: object              # flexrobot_fatigue.material.Material
-    section: object               # flexrobot_sim.section.Section
+    section: object               # flexrobot_sim.dynamics.section.Section
     shapes: ShapeSpec
 
     @property
@@ -355,7 +355,7 @@ def _check_gains(kp: float, kd: float, gear: Gearbox, where: str) -> None:
 def _link(spec, i, joints, default_shapes, materials_file) -> Link:
     from flexrobot_fatigue.material import get_material
 
-    from .section import make_section
+    from .dynamics.section import make_section
 
     where = f"links.{i + 1}"
     _check_keys(spec, _LINK, where)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot_fatigue.errors import UserError, warn
+from flexrobot_common.errors import UserError, warn
 
 MEMORY_FRACTION = 0.5          # of the available memory a whole-run simulate() may take
 SATURATION_WARN_FRACTION = 0.1  # of the samples with a motor at its torque limit

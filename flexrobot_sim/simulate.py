@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 from . import run_checks
-from .control import PDGains, feedforward
-from .integrate import NEWTON_FAILED, OK, IntegrationError, genalpha_coefficients, genalpha_run
-from .model import build_model, gravity_torques, mass_and_rhs
-from .stress import LOAD_NAMES, root_loads_series, stresses
+from .dynamics.control import PDGains, feedforward
+from .dynamics.integrate import NEWTON_FAILED, OK, IntegrationError, genalpha_coefficients, genalpha_run
+from .dynamics.model import build_model, gravity_torques, mass_and_rhs
+from .dynamics.stress import LOAD_NAMES, root_loads_series, stresses
 
 
 class SimulationError(UserError, IntegrationError):
@@ -128,7 +128,7 @@ class Simulator:
         the direct form here, or the O(n) recursion of subsystem_dynamics (same signature)."""
         if self.dynamics == "direct":
             return genalpha_run
-        from .subsystem_dynamics import select_forward_dynamics
+        from .dynamics.subsystem_dynamics import select_forward_dynamics
 
         return select_forward_dynamics(self.model, self.dynamics).genalpha_run
 
@@ -198,7 +198,7 @@ class Simulator:
         v[:D.nj] = dqd
         v[D.nj:2 * D.nj] = dqd
         ff = feedforward(self.model, self.gains, qd[None, :])[0]
-        from .integrate import first_order_rhs
+        from .dynamics.integrate import first_order_rhs
 
         y = np.concatenate([q, v])
         acc = first_order_rhs(y, qd, dqd, ddqd, ff, self.gains.kp, self.gains.kd, self.gains.tau_max,

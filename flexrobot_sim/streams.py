@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexrobot_fatigue import cdr, topics
+from flexrobot_common import cdr, topics
 
 DEFAULT_BATCH = 100      # samples per message: 10 messages/s/topic at 1 kHz (the per-message cost is the larger one)
 

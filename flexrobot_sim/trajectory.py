@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 _LIMIT_RTOL = 1e-9  # check_limits tolerance for round-off in the closed forms
 

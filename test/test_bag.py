@@ -14,8 +14,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 from flexrobot_sim import bag, streams
 
 RATE = 1000.0

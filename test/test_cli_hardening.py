@@ -16,7 +16,7 @@ import pytest
 import yaml
 from conftest import REPO, VENV_BIN
 
-from flexrobot_fatigue.human import seconds_text
+from flexrobot_common.human import seconds_text
 
 FLEXROBOT = str(VENV_BIN / "flexrobot")
 SHORT = ["--set", "trajectory.waypoints=[[0, 0.3, -0.6], [0.1, 0.3, -0.6]]", "--set", "trajectory.dwell=0.05"]

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.cutting_plane import (
     angles_from_range,
     default_angles_deg,
@@ -11,7 +12,6 @@ from flexrobot_fatigue.cutting_plane import (
     shear_on_planes,
     tresca,
 )
-from flexrobot_fatigue.errors import UserError
 
 
 def _rotated_shear(sigma, tau, phi_rad):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import yaml
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.haigh import endurance_amplitude, fkm_region_boundaries
 from flexrobot_fatigue.material import fkm_mean_stress_sensitivity, get_material, load_materials
 from flexrobot_fatigue.miner import miner_damage

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from flexrobot_sim import kernels
+from flexrobot_sim.dynamics.subsystem_dynamics import elastic_chain_spec
 from flexrobot_sim.robot import load_robot, parse_robot
 from flexrobot_sim.simulate import simulate
-from flexrobot_sim.subsystem_dynamics import elastic_chain_spec
 
 _TINY = {"trajectory.waypoints": [[0.0, 0.3, -0.6], [0.0006, 0.3006, -0.6006]], "trajectory.dwell": 0.0}
 
@@ -71,8 +71,8 @@ def test_no_kernel_specialises_on_the_robot_layout(warm, label, robot):
 
 
 def test_model_entry_points_of_other_layouts_reuse_the_kernels(warm):
-    from flexrobot_sim import subsystem_dynamics
-    from flexrobot_sim.model import build_model
+    from flexrobot_sim.dynamics import subsystem_dynamics
+    from flexrobot_sim.dynamics.model import build_model
 
     for robot in (_chain(1, shapes=(2, 1, 1)), _chain(3)):
         m = build_model(robot)

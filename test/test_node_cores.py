@@ -4,9 +4,9 @@ before they touch any damage, and the fatigue node's block-buffered feeding chan
 import numpy as np
 import pytest
 
-from flexrobot_fatigue import cdr, topics
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.accumulator import DamageAccumulator
-from flexrobot_fatigue.errors import UserError
 from flexrobot_fatigue.material import get_material
 from flexrobot_fatigue.nodes.common import StressChecker, decode_stress
 from flexrobot_fatigue.nodes.fatigue_node import FatigueAnalysis

@@ -20,7 +20,7 @@ from test_ros_support import (
     sim_wait,
 )
 
-from flexrobot_fatigue import topics
+from flexrobot_common import topics
 
 
 @pytest.fixture

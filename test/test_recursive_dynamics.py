@@ -1,5 +1,5 @@
-"""The O(n) subsystem recursion (flexrobot_sim.subsystem_dynamics) against the direct form
-M(q) ddq = rhs (flexrobot_sim.model): forward dynamics, the integrator's shifted solve, the
+"""The O(n) subsystem recursion (flexrobot_sim.dynamics.subsystem_dynamics) against the direct form
+M(q) ddq = rhs (flexrobot_sim.dynamics.model): forward dynamics, the integrator's shifted solve, the
 generalized-alpha stepper and a 10-link elastic chain over a 5 s load case with stresses."""
 
 import dataclasses
@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import flexrobot_sim.simulate as simulate_mod
-from flexrobot_fatigue.errors import UserError
-from flexrobot_sim import subsystem_dynamics as sd
-from flexrobot_sim.model import build_model, mass_and_rhs
+from flexrobot_common.errors import UserError
+from flexrobot_sim.dynamics import subsystem_dynamics as sd
+from flexrobot_sim.dynamics.model import build_model, mass_and_rhs
 from flexrobot_sim.robot import SimSettings, parse_robot
 
 EPS = np.finfo(float).eps

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from mcap_ros2.writer import Writer
 
-from flexrobot_fatigue import topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import topics
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.replay import STRESS_TYPE, read_stress_series
 
 SHARE = Path(sys.prefix) / "share"

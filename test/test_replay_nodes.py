@@ -13,8 +13,8 @@ import pytest
 from conftest import VENV_BIN
 from test_ros_support import NodeProcess, nodes_stopped
 
-from flexrobot_fatigue import topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import topics
+from flexrobot_common.errors import UserError
 
 MINER = "elementary"          # the shipped robot's stresses stay below the endurance limit of the original rule
 
@@ -141,7 +141,7 @@ def test_player_refuses_a_damaged_or_truncated_file(ros_env, tmp_path, run_mcap,
 
 
 def test_player_plays_the_intact_part_of_a_truncated_file_when_allowed(ros_env, tmp_path, run_mcap):
-    from flexrobot_fatigue.mcap_reader import read_mcap
+    from flexrobot_common.mcap_reader import read_mcap
 
     cut = cut_in_half(run_mcap, tmp_path / "cut.mcap")
     intact = len(read_mcap(cut, allow_truncated=True).messages)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from flexrobot_fatigue import cdr, topics
+from flexrobot_common import cdr, topics
 from flexrobot_fatigue.material import get_material
 from flexrobot_sim.bag import Ros2McapWriter
 from flexrobot_sim.review.blueprint import RUN_APP, STUDY_APP
@@ -33,7 +33,7 @@ T_S, RATE_HZ, F_HZ, SA_PA = 2.0, 1000.0, 2.0, 300e6       # 4 full stress cycles
 # --- inputs -------------------------------------------------------------------------------------
 def write_analytic_run(path, *, T=T_S, sa=SA_PA, qe_amp=1e-4, chunk_size=1 << 20, pad=b""):
     """A run MCAP in the topic contract from closed-form signals, for the default robot."""
-    from flexrobot_sim.model import build_model
+    from flexrobot_sim.dynamics.model import build_model
     from flexrobot_sim.robot import load_robot
 
     robot = load_robot()
@@ -240,7 +240,7 @@ def test_truncated_mcap_is_read_up_to_its_last_complete_record(tmp_path):
     s, f = run.stream(topics.STRESS), full.stream(topics.STRESS)
     assert 0 < s.t_s.size < f.t_s.size
     np.testing.assert_array_equal(s.positions, f.positions[: s.t_s.size])
-    from flexrobot_fatigue.errors import UserError
+    from flexrobot_common.errors import UserError
 
     with pytest.raises(UserError, match="not a complete MCAP"):
         read_run(cut, allow_truncated=False)

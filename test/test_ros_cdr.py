@@ -11,7 +11,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 from test_ros_support import collect, ros_node, spin_until
 
-from flexrobot_fatigue import cdr
+from flexrobot_common import cdr
 from flexrobot_sim import bag
 
 PUBLISHER = textwrap.dedent("""

@@ -24,7 +24,7 @@ from test_ros_support import (
     spin_until,
 )
 
-from flexrobot_fatigue import cdr, topics
+from flexrobot_common import cdr, topics
 from flexrobot_sim.simulate import concat_results
 
 REL = 1e-9

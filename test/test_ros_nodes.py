@@ -24,7 +24,8 @@ from test_ros_support import (
     spin_until,
 )
 
-from flexrobot_fatigue import cdr, state_file, topics
+from flexrobot_common import cdr, topics
+from flexrobot_fatigue import state_file
 from flexrobot_sim import streams
 
 MINER = "elementary"
@@ -273,7 +274,7 @@ def test_launch_ctrl_c_stops_every_node_cleanly(ros_env, tmp_path):
 
 
 def test_state_file_round_trip_and_damage_detection(tmp_path):
-    from flexrobot_fatigue.errors import UserError
+    from flexrobot_common.errors import UserError
 
     path = tmp_path / "sub" / "state.json"
     assert state_file.load_state(path) is None

@@ -165,7 +165,7 @@ def decode_everything(path) -> int:
 
 def fatigue_values(data: bytes) -> dict[str, dict[str, float]]:
     """FATIGUE message -> {point: {suffix: value}}."""
-    from flexrobot_fatigue import cdr
+    from flexrobot_common import cdr
 
     msg = cdr.decode_trajectory(data)
     out: dict[str, dict[str, float]] = {}
@@ -190,7 +190,7 @@ def isolated_env() -> dict:
 
 
 def sim_wait(stress: int, task_cycle: int, recorder: bool) -> list[str]:
-    from flexrobot_fatigue import topics
+    from flexrobot_common import topics
 
     spec = [f"{topics.STRESS}={stress}", f"{topics.TASK_CYCLE}={task_cycle}"]
     if recorder:

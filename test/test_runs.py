@@ -13,7 +13,8 @@ import pytest
 from test_ros_nodes import stress_series
 from test_ros_support import NodeProcess, collect, fatigue_values, nodes_stopped, ros_node, spin_until
 
-from flexrobot_fatigue import cdr, state_file, topics
+from flexrobot_common import cdr, topics
+from flexrobot_fatigue import state_file
 
 MINER = "elementary"
 RUN_X = "0123456789abcdef"

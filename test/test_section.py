@@ -9,8 +9,8 @@ import scipy.sparse.linalg as spl
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_sim.section import (
+from flexrobot_common.errors import UserError
+from flexrobot_sim.dynamics.section import (
     LOAD_NAMES,
     HollowCircle,
     HollowRectangle,

@@ -6,8 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from test_sim_support import default_spec
 
-from flexrobot_sim.integrate import first_order_rhs
-from flexrobot_sim.model import build_model, energy, mechanical_mass_and_bias
+from flexrobot_sim.dynamics.integrate import first_order_rhs
+from flexrobot_sim.dynamics.model import build_model, energy, mechanical_mass_and_bias
 from flexrobot_sim.robot import parse_robot
 
 
@@ -95,7 +95,7 @@ def test_free_swing_conserves_energy():
 
 def test_acceleration_pass_matches_the_jacobians():
     """body_accelerations (stress recovery) = J ddz + bias of chain (equations of motion)."""
-    from flexrobot_sim.kinematics import body_accelerations, chain
+    from flexrobot_sim.dynamics.kinematics import body_accelerations, chain
 
     robot = free_robot(shapes=(3, 3, 2), gravity=(0.0, 0.0, -9.81))
     D = build_model(robot).data
@@ -113,8 +113,8 @@ def test_acceleration_pass_matches_the_jacobians():
 def test_rigid_gravity_feedforward_is_the_models_static_torque():
     """control's gravity compensation (rigid chain, link masses at mid-length) equals the joint rows
     of the full model's bias at rest with q_e = 0 (Gauss slices)."""
-    from flexrobot_sim.kinematics import rigid_gravity_torques
-    from flexrobot_sim.model import gravity_torques
+    from flexrobot_sim.dynamics.kinematics import rigid_gravity_torques
+    from flexrobot_sim.dynamics.model import gravity_torques
 
     D = build_model(free_robot(gravity=(0.0, 0.0, -9.81))).data
     for pose in ([0.0, 0.0, 0.0], [0.4, 0.7, -1.3], [-1.0, -0.3, 2.0]):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from test_sim_support import S355, single_link_spec, tube
 
-from flexrobot_sim.integrate import IntegrationError
+from flexrobot_sim.dynamics.integrate import IntegrationError
+from flexrobot_sim.dynamics.stress import axial_extension
 from flexrobot_sim.robot import parse_robot
 from flexrobot_sim.simulate import Simulator
-from flexrobot_sim.stress import axial_extension
 
 A_EDGE, T_WALL, L = 0.02, 0.001, 1.0
 

@@ -7,7 +7,7 @@ import math
 import pytest
 import yaml
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_sim.robot import load_robot, parse_robot
 
 S355 = dict(E=210e9, G=81e9, rho=7850.0)

@@ -14,10 +14,10 @@ import zlib
 import numpy as np
 import pytest
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.lifetime import analyse_point
 from flexrobot_fatigue.material import get_material
-from flexrobot_sim.section import HollowSquare
+from flexrobot_sim.dynamics.section import HollowSquare
 from flexrobot_sim.study.results import FIXED_COLUMNS, Row, choose, read_csv
 from flexrobot_sim.study.runner import Progress, run_study
 from flexrobot_sim.study.spec import parse_study

@@ -8,7 +8,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_sim.study.expr import parse_expression
 from flexrobot_sim.study.spec import (
     configuration_indices,

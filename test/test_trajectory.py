@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_sim.trajectory import (
     check_limits,
     double_s_time,

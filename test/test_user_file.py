@@ -7,10 +7,10 @@ import threading
 
 import pytest
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_fatigue.paths import user_data_dir
-from flexrobot_fatigue.user_file import read_user_text
-from flexrobot_fatigue.yaml_file import read_yaml
+from flexrobot_common.errors import UserError
+from flexrobot_common.paths import user_data_dir
+from flexrobot_common.user_file import read_user_text
+from flexrobot_common.yaml_file import read_yaml
 
 
 def test_endless_device_is_refused_without_reading():

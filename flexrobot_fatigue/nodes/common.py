@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 
 # Lossless streams: reliable + keep all on both ends; a slow reader then throttles the writer
 # (FastDDS blocks publish()) instead of dropping samples.
@@ -95,7 +95,7 @@ def check_params_file(path: str) -> None:
     """A --params-file as rcl needs it (checked before rcl reads it, which has no size limit and
     reports errors as tracebacks): a regular YAML file of bounded size mapping node names to
     their parameters; UserError naming it otherwise."""
-    from flexrobot_fatigue.yaml_file import read_yaml
+    from flexrobot_common.yaml_file import read_yaml
 
     doc = read_yaml(path, "parameter")
     if not isinstance(doc, dict):

@@ -40,8 +40,8 @@ import sys
 
 import numpy as np
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.nodes import common
 
 

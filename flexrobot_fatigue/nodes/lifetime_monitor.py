@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.nodes import common
 
 STATE_FORMAT = "flexrobot.lifetime_monitor"
@@ -191,7 +191,7 @@ class MonitorNode:
         path = p(node, "state_file", "", "where the service-life state is persisted "
                                            "('' = lifetime_state.json in the user data directory)")
         if not path:
-            from flexrobot_fatigue.paths import user_data_dir
+            from flexrobot_common.paths import user_data_dir
 
             path = str(user_data_dir() / "lifetime_state.json")
         self.path = str(Path(path).absolute())

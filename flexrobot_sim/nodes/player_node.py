@@ -9,7 +9,7 @@ consumers: ``wait_for_subscribers`` ('<topic>=<count>') if given, else (``wait_f
 default true) until the stress and run-info topics have a subscriber and every subscription the
 graph shows on a played topic is matched, at most ``wait_timeout_s``; the end log line counts
 the messages per topic and warns about topics published to no subscriber. The file is read by
-the project's CRC-checked reader (flexrobot_fatigue.mcap_reader): a damaged file is an error, a
+the project's CRC-checked reader (flexrobot_common.mcap_reader): a damaged file is an error, a
 truncated one too unless ``allow_truncated``. The recorded /clock is replayed with the rest;
 a file without /clock gets one synthesised from the log times (``clock``). Reliability and
 durability follow each topic's recorded offered QoS. The node exits when the file is done and
@@ -21,8 +21,8 @@ import time
 
 import yaml
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.nodes import common
 from flexrobot_sim.nodes.recorder_node import message_class
 
@@ -69,7 +69,7 @@ class PlayerNode:
         self.pubs: dict = {}            # topic -> publisher, made by run()
 
     def run(self) -> None:
-        from flexrobot_fatigue.mcap_reader import read_mcap
+        from flexrobot_common.mcap_reader import read_mcap
 
         records = read_mcap(self.path, self.only or None, allow_truncated=self.allow_truncated,
                             hint="pass -p allow_truncated:=true to play the intact part")

@@ -29,8 +29,8 @@ import sys
 import time
 from pathlib import Path
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 from flexrobot_fatigue.nodes import common
 from flexrobot_sim import bag as bagmod
 from flexrobot_sim import streams
@@ -119,7 +119,7 @@ class RecordingFailed(Exception):
 def default_output() -> Path:
     """Where a recording goes when no output is given: the per-user data directory
     (paths.user_data_dir, $FLEXROBOT_DATA_DIR), never the current directory."""
-    from flexrobot_fatigue.paths import user_data_dir
+    from flexrobot_common.paths import user_data_dir
 
     return user_data_dir() / time.strftime("flexrobot_%Y%m%d_%H%M%S.mcap")
 

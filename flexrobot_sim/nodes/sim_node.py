@@ -12,7 +12,7 @@ run at the start and again, with t_task_s and J_osc_m, at the end.
 import sys
 import time
 
-from flexrobot_fatigue import topics
+from flexrobot_common import topics
 from flexrobot_fatigue.nodes import common
 from flexrobot_sim import streams
 from flexrobot_sim.nodes.recorder_node import message_class

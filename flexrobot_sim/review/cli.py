@@ -61,8 +61,8 @@ def _checked_outputs(args, src):
     The input must be a study directory or a regular file (never a device or FIFO)."""
     from pathlib import Path
 
-    from flexrobot_fatigue.output_file import check_output, refuse_inputs
-    from flexrobot_fatigue.user_file import checked_regular_file
+    from flexrobot_common.output_file import check_output, refuse_inputs
+    from flexrobot_common.user_file import checked_regular_file
 
     if src.exists() and not src.is_dir():
         checked_regular_file(src, "input", max_bytes=1 << 40)   # runs may be large; devices never
@@ -79,8 +79,8 @@ def run(args) -> int:
     import contextlib
     from pathlib import Path
 
+    from flexrobot_common.errors import UserError
     from flexrobot_fatigue.cutting_plane import parse_angles
-    from flexrobot_fatigue.errors import UserError
     from flexrobot_fatigue.haigh import haigh_code
     from flexrobot_fatigue.material import get_material
     from flexrobot_fatigue.woehler import miner_code

@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import rerun as rr
 
+from flexrobot_common.topics import split_stress_channels
 from flexrobot_fatigue.cutting_plane import shear_on_planes, tresca
 from flexrobot_fatigue.haigh import endurance_amplitude, fkm_region_boundaries
 from flexrobot_fatigue.lifetime import PointLifetime, analyse_point
 from flexrobot_fatigue.material import DEFAULT_MATERIAL, Material, get_material
 from flexrobot_fatigue.periodic import analyse_period, cycle_windows
 from flexrobot_fatigue.rainflow import Cycles, RainflowMatrix, extract_cycles, rainflow_matrix
-from flexrobot_fatigue.topics import split_stress_channels
 
 from .plot2d import Axes2D, padded_range
 

@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from flexrobot_fatigue import topics
+from flexrobot_common import topics
 from flexrobot_fatigue.cutting_plane import tresca
 from flexrobot_fatigue.haigh import endurance_amplitude, fkm_region_boundaries
 

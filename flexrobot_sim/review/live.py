@@ -68,7 +68,7 @@ class LiveLogger:
         self.rec.log("robot", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.model = None
         if robot is not None:
-            from flexrobot_sim.model import build_model
+            from flexrobot_sim.dynamics.model import build_model
 
             self.model = build_model(robot)
         self.exaggeration = exaggeration

@@ -1,4 +1,4 @@
-"""Read a project run MCAP (flexrobot_fatigue/topics.py contract) into arrays for the review.
+"""Read a project run MCAP (flexrobot_common/topics.py contract) into arrays for the review.
 
 Every batched stream is a ``trajectory_msgs/JointTrajectory``: ``joint_names`` name the channels
 and sample i of a message sits at t = header.stamp + points[i].time_from_start (ns exact).
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flexrobot_fatigue import cdr, topics
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common import cdr, topics
+from flexrobot_common.errors import UserError
 
 #: The batched JointTrajectory streams the review shows, in the order it reads them.
 RUN_STREAMS = (
@@ -77,7 +77,7 @@ class RunData:
 
 
 def _assemble(topic: str, batches: list) -> Stream:
-    """Concatenate decoded batches (flexrobot_fatigue.cdr.Trajectory) of one topic in time order."""
+    """Concatenate decoded batches (flexrobot_common.cdr.Trajectory) of one topic in time order."""
     names = list(batches[0].joint_names)
     for b in batches:
         if list(b.joint_names) != names:
@@ -141,14 +141,14 @@ def _decode(topic: str, data: bytes, schema, generic: _Generic):
 
 def read_run(path, *, allow_truncated: bool = True) -> RunData:
     """Read the review streams, the task-cycle ends and the metadata of a run MCAP with the
-    project's CRC-checked reader (flexrobot_fatigue.mcap_reader): a damaged file is a UserError.
+    project's CRC-checked reader (flexrobot_common.mcap_reader): a damaged file is a UserError.
 
     A file cut short (a recorder killed without closing) is read up to its last complete
     record when ``allow_truncated``, with a warning on stderr saying how much was read and
     where the point materials came from (the run description on topics.RUN_INFO when the
     metadata records, written at the close, are missing); else it is a UserError naming the file.
     """
-    from flexrobot_fatigue.mcap_reader import read_mcap
+    from flexrobot_common.mcap_reader import read_mcap
 
     path = Path(path)
     if not path.is_file():

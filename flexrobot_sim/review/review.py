@@ -9,7 +9,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 from . import sinks
 from .blueprint import RUN_APP, run_blueprint

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import rerun as rr
 
-from flexrobot_fatigue import topics
+from flexrobot_common import topics
 
 from .blueprint import TIMELINE
 from .reader import RunData, Stream

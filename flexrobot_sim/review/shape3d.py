@@ -9,7 +9,7 @@ Entities (z up, m):
 - ``robot/housings``     joint housing centres of mass
 - ``robot/ee/displayed`` end effector of the displayed (exaggerated) robot
 The robot comes from the run's own description (META_RUN robot_yaml) through the simulator's
-model (flexrobot_sim.model.build_model, flexrobot_sim.kinematics.centre_line).
+model (flexrobot_sim.dynamics.model.build_model, flexrobot_sim.dynamics.kinematics.centre_line).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import rerun as rr
 
-from flexrobot_fatigue import topics
+from flexrobot_common import topics
 
 from .blueprint import TIMELINE
 from .reader import RunData
@@ -161,7 +161,7 @@ def robot_model(run: RunData):
     try:
         import yaml
 
-        from flexrobot_sim.model import build_model
+        from flexrobot_sim.dynamics.model import build_model
         from flexrobot_sim.robot import parse_robot
 
         robot = parse_robot(yaml.safe_load(text))
@@ -181,7 +181,7 @@ def _columns(stream, names, t):
 
 def _pose(q_A, q_e, D):
     """Link point lists, housings, EE and rigid connectors at (q_A, q_e) (kinematics.centre_line)."""
-    from flexrobot_sim.kinematics import centre_line
+    from flexrobot_sim.dynamics.kinematics import centre_line
 
     cl = centre_line(np.concatenate([q_A, q_A, q_e]), D)
     return cl.links, cl.housings, cl.ee_m, cl.segments
@@ -190,7 +190,7 @@ def _pose(q_A, q_e, D):
 def deformed_frames(run: RunData, *, exaggeration: float | None, frame_rate_hz: float, model=None):
     """RobotFrames of the run (q_A from the link stream, q_e from the elastic stream), or a reason string.
 
-    model: the flexrobot_sim.model.Model to use (default: rebuilt from the run's robot description)."""
+    model: the flexrobot_sim.dynamics.model.Model to use (default: rebuilt from the run's robot description)."""
     if model is None:
         got = robot_model(run)
         if isinstance(got, str):

@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 from .sinks import rerun_executable
 

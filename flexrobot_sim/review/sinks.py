@@ -17,7 +17,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 DEFAULT_PORT = 9876
 
@@ -142,7 +142,7 @@ def _probe_writable(path: Path) -> None:
     set_sinks when its first write fails (disk full), and a read-only directory is a traceback."""
     import contextlib
 
-    from flexrobot_fatigue.output_file import OutputError, final_name
+    from flexrobot_common.output_file import OutputError, final_name
 
     try:
         with open(path, "wb") as fh:

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 from .blueprint import STUDY_APP, study_blueprint
 from .plot2d import Axes2D, padded_range

@@ -40,7 +40,7 @@ def run(args) -> int:
     import sqlite3
     from pathlib import Path
 
-    from flexrobot_fatigue.output_file import OutputError, refuse_inputs
+    from flexrobot_common.output_file import OutputError, refuse_inputs
     from flexrobot_sim.review.live import SPAWN
     from flexrobot_sim.study.report import describe_design
     from flexrobot_sim.study.runner import run_study

@@ -10,7 +10,7 @@ import time
 import traceback
 from pathlib import Path
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 
 def run_name(c: int, total: int) -> str:

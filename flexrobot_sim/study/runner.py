@@ -18,7 +18,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_sim.study import evaluate as _evaluate
 from flexrobot_sim.study import fatigue_stage as _fatigue
 from flexrobot_sim.study.evaluate import error_status, run_name

@@ -14,9 +14,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_fatigue.paths import config_file
-from flexrobot_fatigue.yaml_file import read_yaml
+from flexrobot_common.errors import UserError
+from flexrobot_common.paths import config_file
+from flexrobot_common.yaml_file import read_yaml
 from flexrobot_sim.study.expr import Expression, parse_expression
 
 DEFAULT_STUDY = "study.yaml"

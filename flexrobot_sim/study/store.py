@@ -11,7 +11,7 @@ import os
 import sqlite3
 from pathlib import Path
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 DB_NAME = "study.sqlite"
 LOCK_NAME = ".study.lock"

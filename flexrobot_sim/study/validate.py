@@ -1,7 +1,7 @@
 """Check a study against the robot before anything runs: every study parameter must be a key
 of the robot description (one clear UserError naming it otherwise)."""
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 from flexrobot_sim.study.spec import StudySpec
 
 

@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 from . import integrate
 from . import model as direct_model
@@ -740,6 +740,6 @@ def elastic_chain_spec(n_links: int, *, length_m: float = 0.15, shapes=(3, 3, 2)
 
 def elastic_chain(n_links: int, **kw):
     """The Robot of elastic_chain_spec(n_links, **kw)."""
-    from .robot import parse_robot
+    from ..robot import parse_robot
 
     return parse_robot(elastic_chain_spec(n_links, **kw))

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import yaml
 
-from flexrobot_fatigue.errors import UserError
-from flexrobot_fatigue.user_file import read_user_text
+from flexrobot_common.errors import UserError
+from flexrobot_common.user_file import read_user_text
 
 
 def read_yaml(path, what: str):

@@ -43,7 +43,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 #: Order of the section loads in `stresses`/`stress_matrices` (matches SimResult.section_load_names).
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg import eigh
 from scipy.optimize import root
 
-from flexrobot_fatigue.errors import UserError
+from flexrobot_common.errors import UserError
 
 from .model import build_model, mass_and_rhs
 
