@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.flexrobot-setup
 PIP := $(BIN)/python -m pip --disable-pip-version-check -q
 
-.PHONY: setup test demo lint bench review-shot clean
+.PHONY: setup test test-fast demo lint bench review-shot clean
 
 setup: $(STAMP)
 
@@ -29,6 +29,10 @@ lint: setup
 
 test: setup lint
 	$(BIN)/python -m pytest -q -p no:cacheprovider test
+
+# The quick loop while editing (under 2 minutes): no ROS graph, no long run (markers in setup.cfg).
+test-fast: setup
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow and not ros" test
 
 # The demo regenerates out/study from scratch (the study refuses to overwrite a foreign directory).
 demo: setup

@@ -25,9 +25,11 @@ import rainflow
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from flexrobot_fatigue.accumulator import DamageAccumulator  # noqa: E402
+from flexrobot_fatigue.accumulator import (
+    DamageAccumulator,  # noqa: E402
+    analyse_point,  # noqa: E402
+)
 from flexrobot_fatigue.cutting_plane import default_angles_deg, shear_on_planes  # noqa: E402
-from flexrobot_fatigue.lifetime import analyse_point  # noqa: E402
 from flexrobot_fatigue.material import get_material  # noqa: E402
 from flexrobot_fatigue.miner import miner_damage  # noqa: E402
 from flexrobot_fatigue.rainflow import count_reversals, extract_cycles, reversals  # noqa: E402

@@ -9,9 +9,13 @@ Prints, in one run:
      default batch size (median, min, max), then one at batch_size 50;
   3. the same chain fed by player_node at rate 0 (the transport and the consumers without the
      simulation), for two batch sizes: stress samples/s, against the 20,000 samples/s target;
-  4. encoding a stress batch: flexrobot's CDR encoder against rclpy typed messages + serialize.
+  4. encoding a stress batch: flexrobot's CDR encoder against rclpy typed messages + serialize;
+  5. the arm markers (markers.py): building and encoding a display frame in-process, and the sim
+     chain of 2. with markers at the default 30 Hz against marker_rate_hz 0, alternating runs
+     (--only markers runs just this part).
 
 Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N] [--timeout S] [--repeat N]
+       [--only markers]
 """
 
 import argparse
@@ -33,7 +37,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from flexrobot_common import cdr, topics  # noqa: E402
-from flexrobot_fatigue.nodes.common import stream_qos  # noqa: E402
+from flexrobot_common.ros_node import stream_qos  # noqa: E402
 from flexrobot_sim.nodes.sim_node import CHUNK_S  # noqa: E402
 from flexrobot_sim.streams import DEFAULT_BATCH  # noqa: E402
 
@@ -275,17 +279,124 @@ def bench_core_capacity() -> float:
     return 2 * alone / burn(2)
 
 
+def bench_marker_frames(n_frames: int = 300) -> float:
+    """Wall s per display frame of the default robot: geometry + CDR, frames made a chunk at a time
+    (sim_node: 30 frames per 1 s chunk)."""
+    from flexrobot_sim.markers import MarkerSettings, MarkerStream
+    from flexrobot_sim.robot import load_robot
+    from flexrobot_sim.simulate import stream
+
+    robot = load_robot()
+    chunk = next(iter(stream(robot, chunk_s=CHUNK_S, cycles=1)))
+    rows = {a: np.asarray(getattr(chunk, a)) for a in ("q_A_rad", "q_e", "ee_desired_m", "ee_actual_m")}
+    t_ns = np.rint(np.asarray(chunk.t_s) * 1e9).astype(np.int64)
+    frames = MarkerStream.for_run(chunk.robot_yaml, MarkerSettings())
+    made, t0 = 0, time.perf_counter()
+    while made < n_frames:
+        frames.last_slot = None                          # (the same chunk again: its frames once more)
+        made += len(frames.frames(t_ns, rows["q_A_rad"], rows["q_e"], rows["ee_desired_m"], rows["ee_actual_m"]))
+    return (time.perf_counter() - t0) / made
+
+
+def centre_line_s() -> float:
+    """Wall s of one kinematics.centre_line call (the per-frame alternative to markers.py's batch)."""
+    from flexrobot_sim.dynamics.kinematics import centre_line
+    from flexrobot_sim.dynamics.model import build_model
+    from flexrobot_sim.robot import load_robot
+
+    model = build_model(load_robot())
+    q = np.zeros(model.data.n)
+    centre_line(q, model.data)
+    t0 = time.perf_counter()
+    for _ in range(200):
+        centre_line(q, model.data)
+    return (time.perf_counter() - t0) / 200
+
+
+def marker_chain_rate(env, work, cycles: int, marker_rate_hz: float) -> float:
+    """sim_node -> recorder + fatigue_node (every subscriber matched before the start): the sim's
+    own samples / wall s (its end log line; reliable keep-all publishers wait for the slowest
+    reader, so this is the chain's rate)."""
+    out = work / "markers.mcap"
+    rec = start("recorder_node", {"output": str(out)}, env, work)
+    fat = start("fatigue_node", {"miner": "elementary", "publish_rate_hz": 10.0}, env, work)
+    wait = [f"{topics.STRESS}=2", f"{topics.TASK_CYCLE}=2"] + [
+        f"{t}=1" for t in topics.SIM_TOPICS if t not in (topics.STRESS, topics.TASK_CYCLE)]
+    sim = start("sim_node", {"real_time_factor": 0.0, "wait_for_subscribers": wait, "cycles": cycles,
+                             "marker_rate_hz": marker_rate_hz, "wait_timeout_s": 120.0}, env, work)
+    try:
+        sim.wait(900)
+        text = sim.log_path.read_text()
+        m = re.search(r"simulated ([\d.]+) s in ([\d.]+) s wall .*?, (\d+) samples", text)
+        if m is None:
+            raise RuntimeError(f"sim_node did not finish: {text[-2000:]}")
+    finally:
+        stop_all([sim, rec, fat])
+    return int(m.group(3)) / float(m.group(2))
+
+
+def bench_marker_share(cycles: int, repeat: int = 5) -> tuple[float, float, float]:
+    """In process, min of `repeat` (robust to a loaded machine): wall s of simulating `cycles` task
+    cycles in sim_node's chunks, of encoding them into the messages without markers, and with them."""
+    from flexrobot_sim import streams
+    from flexrobot_sim.markers import MarkerSettings, MarkerStream
+    from flexrobot_sim.robot import load_robot
+    from flexrobot_sim.simulate import stream
+
+    robot = load_robot()
+    best = {"sim": np.inf, "off": np.inf, "on": np.inf}
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        chunks = list(stream(robot, chunk_s=CHUNK_S, cycles=cycles))
+        best["sim"] = min(best["sim"], time.perf_counter() - t0)
+        for key in ("off", "on"):
+            frames = MarkerStream.for_run(chunks[0].robot_yaml, MarkerSettings()) if key == "on" else None
+            enc = streams.SimStreamEncoder.from_result(chunks[0], markers=frames)
+            t0 = time.perf_counter()
+            for c in chunks:
+                enc.encode(c)
+            enc.encode(None, final=True)
+            best[key] = min(best[key], time.perf_counter() - t0)
+    return best["sim"], best["off"], best["on"]
+
+
+def bench_markers(args, base, work) -> None:
+    """Section 5: the markers' cost per frame, and the sim chain with and without them."""
+    per_frame, cl = bench_marker_frames(), centre_line_s()
+    print(f"arm markers: {per_frame * 1e6:.0f} us per display frame (geometry + CDR, 30 frames per chunk) = "
+          f"{per_frame * 30 * 1e6 / 1000:.2f} us per 1 kHz sample at 30 Hz; one kinematics.centre_line call "
+          f"(the geometry alone, per frame) {cl * 1e6:.0f} us on this machine now")
+    sim_s, off_s, on_s = bench_marker_share(args.cycles)
+    print(f"  in sim_node's process (min of 5): simulate {sim_s:.3f} s + encode {off_s:.3f} s; markers add "
+          f"{on_s - off_s:.3f} s = {(on_s - off_s) / (sim_s + off_s) * 100:.1f} % of simulate + encode "
+          f"(before DDS publishing)")
+    on, off = [], []
+    for k in range(args.repeat):                  # alternating: the machine's load drifts
+        for rate_hz, out in ((30.0, on), (0.0, off)):
+            rate = marker_chain_rate(env_for(base + 1), work, args.cycles, rate_hz)
+            out.append(rate)
+            print(f"  markers {'on (30 Hz)' if rate_hz else 'off':10s} run {k + 1}/{args.repeat}: "
+                  f"{rate:,.0f} samples/s through sim_node -> recorder + fatigue_node")
+    m_on, m_off = sorted(on)[len(on) // 2], sorted(off)[len(off) // 2]
+    print(f"sim chain with markers at 30 Hz: median {m_on:,.0f} against {m_off:,.0f} samples/s without "
+          f"({(m_on / m_off - 1) * 100:+.1f} %; budget -5 %)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=10, help="task cycles for the sim runs")
     ap.add_argument("--tile", type=int, default=25, help="cycles in the played file")
     ap.add_argument("--timeout", type=float, default=300.0, help="give up on a chain after, s")
     ap.add_argument("--repeat", type=int, default=3, help="sim chain runs (the machine is noisy: median)")
+    ap.add_argument("--only", choices=("markers",), help="run only this part")
     args = ap.parse_args()
     Probe.timeout_s = args.timeout
     base = 1 + os.getpid() % 90
     work = Path(tempfile.mkdtemp(prefix="ros_bench_"))
     n_points = 8
+    if args.only == "markers":
+        bench_markers(args, base, work)
+        return
 
     print(f"effective parallel cores (2 CPU-bound processes): {bench_core_capacity():.2f} of 2")
     lib = bench_library_rtf(args.cycles)
@@ -331,6 +442,7 @@ def main():
     ours, typed = bench_encode()
     print(f"encode a 50-sample stress batch: flexrobot cdr {ours * 1e6:.0f} us  |  rclpy typed + serialize "
           f"{typed * 1e6:.0f} us  |  speed-up x{typed / ours:.1f}")
+    bench_markers(args, base, work)
 
 
 if __name__ == "__main__":

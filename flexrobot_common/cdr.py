@@ -409,6 +409,15 @@ def decode_string(data) -> str:
     return CdrReader(data).string()
 
 
+def marker_array_stamp_ns(data) -> int:
+    """The stamp of a visualization_msgs/MarkerArray: its first marker's header.stamp (ValueError
+    for an empty array)."""
+    r = CdrReader(data)
+    if r.u32() == 0:
+        raise ValueError("an empty MarkerArray carries no stamp")
+    return r.time()
+
+
 def leading_stamp_ns(data) -> int:
     """The stamp of a message whose first field is a std_msgs/Header or builtin_interfaces/Time
     (JointTrajectory, JointState, Header, Clock, DiagnosticArray): the first 8 bytes."""

@@ -17,8 +17,13 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import topics
+from mcap.exceptions import EndOfFile, InvalidMagic
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from . import cdr, topics
 from .errors import UserError
+from .run_info import parse_run_info
 from .user_file import checked_regular_file
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -56,9 +61,6 @@ class McapRecords:
         writes none) the last run description on topics.RUN_INFO carries the same records."""
         if topics.META_POINTS in self.metadata:
             return {k: self.metadata.get(k, {}) for k in (topics.META_RUN, topics.META_POINTS)}, "metadata"
-        from . import cdr
-        from .nodes.common import parse_run_info
-
         for message in reversed(self.of_topic(topics.RUN_INFO)):
             try:
                 info = parse_run_info(cdr.decode_string(message.data))
@@ -78,10 +80,6 @@ def read_mcap(path, wanted=None, *, allow_truncated: bool = False, what: str = "
     run_records). UserError for a missing, non-regular, empty or non-MCAP file, a damaged one,
     and a truncated one unless allow_truncated: that message counts the intact messages of
     `what` (a topic; default the wanted ones) and ends with `hint`."""
-    from mcap.exceptions import EndOfFile, InvalidMagic
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-
     if not os.path.lexists(path):
         raise UserError(f"cannot open MCAP file {str(path)!r}: no such file")
     p = checked_regular_file(path, "MCAP", max_bytes=MAX_MCAP_BYTES)

@@ -2,6 +2,7 @@
 
 import os
 import sys
+import time
 from pathlib import Path
 
 PACKAGE = "flexrobot"
@@ -23,7 +24,7 @@ def ensure_ament_prefix() -> None:
 def share_directory() -> Path | None:
     """share/flexrobot of the installed package, or None when it is not installed."""
     ensure_ament_prefix()
-    try:
+    try:                           # why: ament_index_python comes with ROS, which a plain install may lack
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     except ImportError:
         return None
@@ -57,3 +58,10 @@ def user_data_dir() -> Path:
         base = (Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".local" / "share") / PACKAGE
     base.mkdir(parents=True, exist_ok=True)
     return base
+
+
+def default_recording() -> Path:
+    """Where a recording goes when no output is given (recorder_node, `flexrobot launch --record`):
+    flexrobot_<date>_<time>.mcap in the per-user data directory (user_data_dir), never the
+    current directory."""
+    return user_data_dir() / time.strftime("flexrobot_%Y%m%d_%H%M%S.mcap")

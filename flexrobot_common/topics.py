@@ -21,9 +21,12 @@ TASK_CYCLE = "/flexrobot/task_cycle"              # std_msgs/Header: stamp = end
 DIAGNOSTICS = "/diagnostics"                      # diagnostic_msgs/DiagnosticArray
 FATIGUE = "/flexrobot/fatigue"                    # JointTrajectory, one point: <point>.damage, ...
 LIFETIME = "/flexrobot/lifetime"                  # JointTrajectory, one point: LIFETIME_CHANNELS
+ARM_MARKERS = "/flexrobot/arm_markers"            # visualization_msgs/MarkerArray: the deformed arm (markers.py)
 RUN_INFO = "/flexrobot/run_info"                  # std_msgs/String, transient local: JSON {META_RUN: {...},
 #   META_POINTS: {point: material}, "stress_points": [...], "final": bool}; sent at the start (without
 #   t_task_s, J_osc_m) and again at the end of a finite run; the recorder turns it into the metadata records
+ROBOT_DESCRIPTION = "/robot_description"          # std_msgs/String, transient local: the robot's URDF (ROS's name,
+#   read by RViz and Foxglove), flexrobot_sim.urdf.export_urdf; sent once at the start
 
 EE_CHANNELS = (
     "desired.x", "desired.y", "desired.z",
@@ -46,6 +49,7 @@ SIM_TOPICS = {
     SECTION_LOADS: "trajectory_msgs/msg/JointTrajectory",
     STRESS: "trajectory_msgs/msg/JointTrajectory",
     TASK_CYCLE: "std_msgs/msg/Header",
+    ARM_MARKERS: "visualization_msgs/msg/MarkerArray",      # at marker_rate_hz of sim time; none at 0
 }
 
 # MCAP metadata records written beside the topics (name -> string map).

@@ -1,6 +1,2 @@
 """flexrobot_fatigue: fatigue lifetime of a stress history by critical cutting plane, rainflow,
 Haigh/Woehler and Palmgren-Miner (paper section 4, Algorithm 2). Stands alone: no flexrobot_sim."""
-
-from flexrobot_common.paths import ensure_ament_prefix
-
-ensure_ament_prefix()

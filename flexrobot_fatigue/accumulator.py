@@ -15,8 +15,9 @@ _periodic_planes is the same counting for one period closed on itself (periodic.
 import numpy as np
 from numba import njit, prange
 
-from .cutting_plane import as_angles_deg, plane_coefficients
 from flexrobot_common.errors import UserError
+
+from .cutting_plane import as_angles_deg, plane_coefficients
 from .haigh import HAIGH_METHODS, endurance_amplitude_scalar, haigh_code, lowest_endurance_amplitude
 from .lifetime import PointLifetime, summarise
 from .material import Material
@@ -280,9 +281,6 @@ def load_kernels(material: Material) -> None:
     acc = DamageAccumulator(material, angles_deg=[0.0])
     acc.feed(np.array([0.0, 1e-3, 2e-3]), np.array([0.0, 1.0, 0.0]), np.zeros(3))
     acc.result()
-    from .periodic import analyse_period  # the fatigue node's estimate at each task-cycle end
-
-    analyse_period(np.array([0.0, 1.0, 0.0]), np.zeros(3), material, t_cycle_s=1.0, angles_deg=[0.0])
 
 
 class DamageAccumulator:
@@ -446,3 +444,15 @@ class DamageAccumulator:
             raise UserError(f"accumulator state is malformed: {exc}") from None
         return acc
 
+
+def analyse_point(t_s, sigma_pa, tau_pa, material, *, name="point", angles_deg=None, haigh="fkm",
+                  miner="original") -> PointLifetime:
+    """Algorithm 2 on a whole series: damage per plane, D_max, critical angle, lifetime.
+
+    t_s: (n,) strictly increasing sample times [s]; sigma_pa, tau_pa: (n,) normal and shear stress
+    at the point [Pa]; material: a Material; haigh: "fkm" | "goodman"; miner: "original" |
+    "elementary" | "haibach". The batch result is the streaming accumulator fed in one chunk.
+    """
+    acc = DamageAccumulator(material, angles_deg=angles_deg, haigh=haigh, miner=miner, name=name)
+    acc.feed(t_s, sigma_pa, tau_pa)
+    return acc.result()

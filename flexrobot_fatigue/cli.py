@@ -13,6 +13,26 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from flexrobot_common.command import run_command, stdout_closed
+from flexrobot_common.errors import UserError
+from flexrobot_common.human import seconds_text
+from flexrobot_common.user_file import MAX_RECORDING_BYTES, MAX_TABLE_BYTES, checked_regular_file
+
+from .cli_cases import run_cases
+from .csv_input import read_stress_csv
+from .cutting_plane import parse_angles
+from .haigh import haigh_code
+from .material import DEFAULT_MATERIAL, load_materials
+from .periodic import cycle_windows
+from .replay import is_mcap, read_stress_series
+from .series_analysis import analyse
+from .woehler import miner_code
 
 DEFAULT_ANGLES = "0:180:1"
 
@@ -26,8 +46,11 @@ def register(subparsers) -> argparse.ArgumentParser:
         "cutting plane, rainflow counting (ASTM E1049-85), Tresca, the Haigh diagram, a synthetic "
         "Woehler line and Palmgren-Miner (paper section 4, Algorithm 2).",
     )
-    p.add_argument("input", metavar="INPUT",
+    p.add_argument("input", metavar="INPUT", nargs="?",
                    help="a .csv with the header t,sigma,tau (s, Pa, Pa), or an .mcap recorded by flexrobot")
+    p.add_argument("--case", action="append", default=[], metavar="FILE:SHARE",
+                   help="instead of INPUT: a load case and its share of the operating time (repeat; shares sum "
+                   "to 1); lifetime = 1 / max over points of sum share_i D_i / t_i (README, Load cases)")
     p.add_argument("--materials", metavar="FILE",
                    help="materials YAML (top-level 'materials:' name -> E, G, density, R_m, R_e, sigma_W, "
                    "M_sigma, k, N_D, source; SI units); default: the shipped config/materials.yaml")
@@ -57,13 +80,6 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def load_series(path: str, *, allow_truncated: bool = False):
     """StressSeries from a CSV or an MCAP (decided by the extension, else by the MCAP magic)."""
-    from pathlib import Path
-
-    from .csv_input import read_stress_csv
-    from flexrobot_common.errors import UserError
-    from .replay import is_mcap, read_stress_series
-    from flexrobot_common.user_file import MAX_RECORDING_BYTES, MAX_TABLE_BYTES, checked_regular_file
-
     p = Path(path)
     suffix = p.suffix.lower()
     if p.exists():     # a device or FIFO would be read for ever: refuse it (a missing file: below)
@@ -81,10 +97,6 @@ def analyse_series(series, *, materials_path=None, material=None, angles_deg=Non
                    miner="original", periodic: bool = False):
     """series_analysis.SeriesAnalysis of every point of a StressSeries (periodic: the last task
     cycle as the steady state, else the whole history)."""
-    from flexrobot_common.errors import UserError
-    from .material import DEFAULT_MATERIAL, load_materials
-    from .series_analysis import analyse
-
     materials = load_materials(materials_path)
     chosen = {}
     for point in series.point_names:
@@ -123,13 +135,6 @@ def to_json(analysis) -> dict:
 
 
 def print_table(analysis, title: str) -> None:
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
-    from flexrobot_common.command import stdout_closed
-    from flexrobot_common.human import seconds_text
-
     table = Table(title=escape(title), title_justify="left")
     for col, justify in (("point", "left"), ("material", "left"),
                          ("damage D per cycle" if analysis.periodic else "damage D", "right"),
@@ -151,21 +156,19 @@ def print_table(analysis, title: str) -> None:
 
 def run(args) -> int:
     """Analyse INPUT and print the table (or the JSON object); UserError on bad input."""
-    from .cutting_plane import parse_angles
-    from .haigh import haigh_code
-    from .woehler import miner_code
-
     haigh_code(args.haigh)      # fail on a bad option before reading a large input
     miner_code(args.miner)
     angles = parse_angles(args.angles)
+    if bool(args.case) == (args.input is not None):
+        raise UserError("give either INPUT or one or more --case FILE:SHARE")
+    if args.case:
+        return run_cases(args, angles, load=load_series, analyse=analyse_series)
     series = load_series(args.input, allow_truncated=args.allow_truncated)
     if series.truncated:
         print(f"flexrobot: warning: {args.input} is truncated; analysed the intact part: "
               f"{series.messages_read} stress messages, {series.duration_s:.3f} s", file=sys.stderr)
     # the default: periodic when the run marks a complete task cycle (a CSV never does)
     if args.periodic is None:
-        from .periodic import cycle_windows
-
         periodic = series.cycle_end_s is not None and bool(cycle_windows(series.t_s, series.cycle_end_s))
     else:
         periodic = args.periodic
@@ -176,8 +179,6 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(to_json(analysis), allow_nan=False))
     else:
-        from flexrobot_common.human import seconds_text
-
         how = (f"periodic steady state of the last task cycle (t_cycle {seconds_text(analysis.t_cycle_s)} s)" if periodic
                else "whole history, residue as half cycles")
         print_table(analysis, f"Fatigue lifetime of {args.input}: {how}\nHaigh {args.haigh}, Miner {args.miner}, "
@@ -187,8 +188,6 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     """Standalone entry (`python -m flexrobot_fatigue.cli fatigue INPUT ...`), same contract as flexrobot."""
-    from flexrobot_common.command import run_command
-
     parser = argparse.ArgumentParser(prog="flexrobot")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from flexrobot_common.errors import UserError
-from .replay import StressSeries
 from flexrobot_common.user_file import MAX_TABLE_BYTES, read_user_text
+
+from .replay import StressSeries
 
 COLUMNS = ("t", "sigma", "tau")
 MIN_ROWS = 3        # a start, a reversal and an end: fewer samples hold no stress cycle

@@ -74,18 +74,3 @@ def summarise(name, angles_deg, damage_per_plane, cycles_per_plane, utilisation_
         angles_deg=np.array(angles_deg, dtype=np.float64), damage_per_plane=damage_per_plane,
         cycles_per_plane=cycles_per_plane, utilisation_per_plane=utilisation_per_plane,
         material=material, haigh=haigh, miner=miner, critical_index=i)
-
-
-def analyse_point(t_s, sigma_pa, tau_pa, material, *, name="point", angles_deg=None, haigh="fkm",
-                  miner="original") -> PointLifetime:
-    """Algorithm 2 on a whole series: damage per plane, D_max, critical angle, lifetime.
-
-    t_s: (n,) strictly increasing sample times [s]; sigma_pa, tau_pa: (n,) normal and shear stress
-    at the point [Pa]; material: a Material; haigh: "fkm" | "goodman"; miner: "original" |
-    "elementary" | "haibach". The batch result is the streaming accumulator fed in one chunk.
-    """
-    from .accumulator import DamageAccumulator  # the accumulator builds on PointLifetime
-
-    acc = DamageAccumulator(material, angles_deg=angles_deg, haigh=haigh, miner=miner, name=name)
-    acc.feed(t_s, sigma_pa, tau_pa)
-    return acc.result()

@@ -19,9 +19,10 @@ import math
 
 import numpy as np
 
+from flexrobot_common.errors import UserError
+
 from .accumulator import _periodic_planes, _series
 from .cutting_plane import as_angles_deg, plane_coefficients
-from flexrobot_common.errors import UserError
 from .haigh import haigh_code
 from .lifetime import PointLifetime, summarise
 from .material import Material

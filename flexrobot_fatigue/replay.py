@@ -14,10 +14,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap_ros2.decoder import DecoderFactory
 
-from flexrobot_common import topics
+from flexrobot_common import cdr, topics
 from flexrobot_common.errors import UserError
 from flexrobot_common.mcap_reader import MAGIC as _MCAP_MAGIC
+from flexrobot_common.mcap_reader import read_mcap
 
 STRESS_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
@@ -58,8 +61,6 @@ def read_stress_series(path, *, allow_truncated: bool = False,
     file unless allow_truncated (then .truncated is set and .messages_read says how much was read;
     truncated_hint ends the error: what the caller's user can do about it).
     """
-    from flexrobot_common.mcap_reader import read_mcap
-
     p = Path(path)
     if not p.exists():
         raise UserError(f"input file {str(p)!r} not found")
@@ -96,8 +97,6 @@ def read_stress_series(path, *, allow_truncated: bool = False,
 def task_cycle_ends(messages, path) -> np.ndarray | None:
     """Sorted cycle end times [s] of the topics.TASK_CYCLE messages (std_msgs/Header, stamp = the
     end of the cycle); None when the run marks no task cycle."""
-    from flexrobot_common import cdr
-
     if not messages:
         return None
     ends = []
@@ -112,10 +111,6 @@ def task_cycle_ends(messages, path) -> np.ndarray | None:
 def _decode_one(k, message, decode, path):
     """(joint names, sample times ns (n,), positions (n, c)) of one stress message: the project's
     numpy CDR decoder for uniform batches, mcap_ros2's generic decoder for anything else."""
-    from mcap.exceptions import McapError
-
-    from flexrobot_common import cdr
-
     try:
         tr = cdr.decode_trajectory(message.data)
         if tr.positions.shape[1] == len(tr.joint_names):
@@ -140,9 +135,6 @@ def _decode_one(k, message, decode, path):
 
 
 def _decode(path: Path, messages, schemas, channels) -> StressSeries:
-    from mcap.exceptions import McapError
-    from mcap_ros2.decoder import DecoderFactory
-
     factory = DecoderFactory()
     names = None
     times, blocks = [], []

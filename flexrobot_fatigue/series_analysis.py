@@ -17,7 +17,9 @@ import math
 from dataclasses import dataclass
 
 from flexrobot_common.errors import UserError
-from .lifetime import PointLifetime, analyse_point
+
+from .accumulator import analyse_point
+from .lifetime import PointLifetime
 from .periodic import analyse_period, cycle_windows, period_of_table
 from .static_strength import FAILS, StaticStrength, static_strength
 

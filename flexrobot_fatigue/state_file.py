@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 
 from flexrobot_common.errors import UserError
+from flexrobot_common.user_file import read_user_text
 
 FORMAT = "flexrobot.state"
 
@@ -70,8 +71,6 @@ def check_writable(path) -> None:
 def load_state(path) -> dict | None:
     """The saved state, or None when there is none yet; UserError when the file is damaged or
     is no file to read (user_file.read_user_text: a regular file of bounded size, UTF-8)."""
-    from flexrobot_common.user_file import read_user_text
-
     p = Path(path)
     if not os.path.lexists(p):
         return None

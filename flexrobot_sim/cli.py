@@ -12,15 +12,21 @@ import importlib
 import sys
 from importlib.metadata import PackageNotFoundError, version
 
+import numpy as np
+
 from flexrobot_common.command import EXIT_USAGE, run_command
 
 # Modules holding the subcommands, in the order `--help` lists them.
 SUBCOMMAND_MODULES = (
     "flexrobot_sim.cli_sim",          # simulate, modes
+    "flexrobot_sim.cli_trajectory",   # trajectory
+    "flexrobot_sim.cli_urdf",         # urdf export, urdf import
     "flexrobot_fatigue.cli",          # fatigue
     "flexrobot_sim.study.cli",        # study
+    "flexrobot_sim.optimize.cli",     # optimize
     "flexrobot_sim.review.cli",       # review
     "flexrobot_sim.launch",           # launch
+    "flexrobot_sim.cli_bridge",       # bridge
 )
 
 
@@ -62,10 +68,6 @@ def main(argv=None) -> int:
 
 def _plain_numpy_scalars() -> None:
     """Messages show numpy scalars as 0.45, not np.float64(0.45) (NumPy 2 repr, NEP 51)."""
-    try:
-        import numpy as np
-    except ModuleNotFoundError:
-        return
     np.set_printoptions(legacy="1.25")
 
 

@@ -16,18 +16,22 @@ import time
 
 from flexrobot_common.errors import UserError
 from flexrobot_common.human import seconds_text
+from flexrobot_common.output_file import check_output
+from flexrobot_common.paths import config_file
 
-from .review.live import add_rerun_argument
+from .bag import write_run_mcap
+from .criteria import CRITERIA, DEFAULT_SETTLE_TOL_M, check_settle_tol
+from .dynamics.modes import robot_modes
+from .review.live import LiveLogger, add_rerun_argument
+from .robot import DEFAULT_ROBOT, load_robot
+from .run_checks import warn_saturation
+from .simulate import concat_results, simulate, stream
 
 
 def _checked_output(args):
     """The -o path once it is fit to write (ends in .mcap, is no input, its directory exists)."""
     if not args.output:
         return None
-    from flexrobot_common.output_file import check_output
-    from flexrobot_common.paths import config_file
-
-    from .robot import DEFAULT_ROBOT
 
     robot_file = args.robot if args.robot is not None else config_file(DEFAULT_ROBOT)
     return check_output(args.output, "-o", inputs=[robot_file], suffix=".mcap")
@@ -52,6 +56,8 @@ def register(subparsers) -> None:
                    help="task cycles to simulate (default: trajectory.cycles of the robot file)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="output sample rate (default: simulation.rate_hz)")
+    p.add_argument("--settle-tol", dest="settle_tol_m", type=float, default=None, metavar="M",
+                   help="settling band of the settling-time criterion t_settle, in m (default 0.0005)")
     add_rerun_argument(p)
     p.set_defaults(func=run_simulate)
 
@@ -65,16 +71,13 @@ def register(subparsers) -> None:
     m.set_defaults(func=run_modes)
 
 
-def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float):
+def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float, settle_tol_m: float):
     """simulate() in 0.1 s chunks, each streamed to the rerun viewer at `target` as it is computed."""
-    from .review.live import LiveLogger
-    from .run_checks import warn_saturation
-    from .simulate import concat_results, stream
-
     live = LiveLogger(target, name=robot.name, robot=robot)
     chunks = []
     try:
-        for chunk in stream(robot, chunk_s=0.1, cycles=cycles, rate_hz=rate_hz, kept=True):
+        for chunk in stream(robot, chunk_s=0.1, cycles=cycles, rate_hz=rate_hz, kept=True,
+                            settle_tol_m=settle_tol_m):
             live.log(chunk)
             chunks.append(chunk)
     except BaseException:
@@ -94,6 +97,7 @@ def _summary(result, wall_s: float, robot_name: str) -> dict:
     return {
         "robot": robot_name,
         "mass_kg": result.mass_kg, "J_osc_m": result.J_osc_m, "t_task_s": result.t_task_s,
+        "criteria": result.criteria.to_dict(),
         "cycle_end_s": result.cycle_end_s, "samples": int(result.t_s.size),
         "wall_s": wall_s, "real_time_factor": (result.t_s[-1] / wall_s) if wall_s > 0 else math.inf,
         "peak_stress_pa": {p: {"sigma": s, "tau": t, "material": result.point_materials.get(p, "")}
@@ -102,8 +106,8 @@ def _summary(result, wall_s: float, robot_name: str) -> dict:
 
 
 def run_simulate(args) -> int:
-    from .robot import load_robot
-    from .simulate import simulate
+    settle_tol_m = check_settle_tol(DEFAULT_SETTLE_TOL_M if args.settle_tol_m is None else args.settle_tol_m,
+                                    "--settle-tol")
 
     output = _checked_output(args)       # before the simulation: a bad -o costs no minutes
     robot = load_robot(args.robot, args.overrides)
@@ -115,13 +119,11 @@ def run_simulate(args) -> int:
         raise UserError(f"--rate = {rate} must be a positive number")
     t0 = time.perf_counter()
     if args.rerun is not None:
-        result = _simulate_live(robot, args.rerun, cycles=cycles, rate_hz=rate)
+        result = _simulate_live(robot, args.rerun, cycles=cycles, rate_hz=rate, settle_tol_m=settle_tol_m)
     else:
-        result = simulate(robot, cycles=cycles, rate_hz=rate)
+        result = simulate(robot, cycles=cycles, rate_hz=rate, settle_tol_m=settle_tol_m)
     wall = time.perf_counter() - t0
     if output is not None:
-        from .bag import write_run_mcap
-
         write_run_mcap(output, result)
     s = _summary(result, wall, robot.name)
     if args.json:
@@ -135,6 +137,7 @@ def run_simulate(args) -> int:
           f"({s['real_time_factor']:.1f}x real time)")
     print(f"moved mass m(p): {result.mass_kg:.3f} kg")
     print(f"J_osc (max end-effector error): {result.J_osc_m * 1e3:.3f} mm")
+    print(criteria_text(result.criteria))
     print("peak root stresses:")
     print(f"  {'point':<18} {'|sigma| MPa':>12} {'|tau| MPa':>10}  material")
     for p, d in s["peak_stress_pa"].items():
@@ -142,6 +145,19 @@ def run_simulate(args) -> int:
     if args.output:
         print(f"wrote {args.output}")
     return 0
+
+
+def criteria_text(crit) -> str:
+    """The run criteria (criteria.py) as indented human lines, in display units."""
+    lines = ["quality criteria (paper sec. 3.2):"]
+    for name, v in crit.values().items():
+        c = CRITERIA[name]
+        note = ""
+        if name == "t_settle":
+            note = f"  (band {crit.settle_tol_m * 1e3:g} mm" + (", not settled within a dwell: lower bound)"
+                                                               if crit.t_settle_bound else ")")
+        lines.append(f"  {name:<14} {v * c.display_factor:>10.4g} {c.display_unit:<4}{note}")
+    return "\n".join(lines)
 
 
 def _parse_pose(text: str | None):
@@ -154,9 +170,6 @@ def _parse_pose(text: str | None):
 
 
 def run_modes(args) -> int:
-    from .dynamics.modes import robot_modes
-    from .robot import load_robot
-
     if args.count < 1:
         raise UserError(f"--count = {args.count} must be at least 1 (the number of modes to print)")
     robot = load_robot(args.robot, args.overrides)

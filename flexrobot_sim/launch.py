@@ -21,6 +21,8 @@ from pathlib import Path
 
 from flexrobot_common import topics
 from flexrobot_common.errors import UserError
+from flexrobot_common.paths import config_file, default_recording, user_data_dir
+from flexrobot_common.yaml_file import read_yaml
 
 NODES = {
     "fatigue_node": "flexrobot_fatigue.nodes.fatigue_node",
@@ -47,10 +49,7 @@ def register(subparsers):
 
 def _params_file(path: str | None) -> tuple[Path, dict]:
     """The parameter file (given or the shipped config/nodes.yaml) and its content, checked as
-    the nodes check it (common.check_params_file: regular, bounded, valid YAML, a mapping)."""
-    from flexrobot_common.paths import config_file
-    from flexrobot_common.yaml_file import read_yaml
-
+    the nodes check it (ros_node.check_params_file: regular, bounded, valid YAML, a mapping)."""
     p = Path(path) if path else config_file("nodes.yaml")
     doc = read_yaml(p, "parameter")
     if not isinstance(doc, dict):
@@ -73,15 +72,11 @@ def default_outputs(doc: dict, record: str | None) -> tuple[list[str], str | Non
     directory: the monitor's state file (user_data_dir()/lifetime_state.json, one service life
     across launches) and, for --record without a name, the recorder's file. Returns (the extra
     lifetime_monitor arguments, the recording path or None)."""
-    from flexrobot_common.paths import user_data_dir
-
     monitor = []
     if not node_param_given(doc, "lifetime_monitor", "state_file"):
         monitor = ["-p", f"state_file:={user_data_dir() / 'lifetime_state.json'}"]
     if record == "":
-        from flexrobot_sim.nodes.recorder_node import default_output
-
-        record = str(default_output())
+        record = str(default_recording())
     return monitor, record
 
 

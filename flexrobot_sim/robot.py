@@ -27,9 +27,12 @@ import yaml
 from flexrobot_common.errors import UserError
 from flexrobot_common.paths import config_file
 from flexrobot_common.yaml_file import read_yaml
+from flexrobot_fatigue.material import get_material
 
 from .dynamics import shape_functions
 from .dynamics.gearbox import Gearbox
+from .dynamics.section import make_section
+from .load_case import DOUBLE_S, FILE, plan_trajectory, trajectory_kind
 from .trajectory import _validate_waypoints
 
 DEFAULT_ROBOT = "robot.yaml"
@@ -160,10 +163,8 @@ class Robot:
                      + sum(j.housing.mass_kg for j in self.joints[first + 1:]))
 
     def trajectory(self, cycles: int | None = None):
-        """The representative load case q_d(t) (flexrobot_sim.trajectory.Trajectory)."""
-        from .trajectory import plan_from_spec
-
-        return plan_from_spec(self.trajectory_spec, cycles=cycles, where="trajectory")
+        """The representative load case q_d(t) of trajectory.kind (flexrobot_sim.load_case)."""
+        return plan_trajectory(self, self.trajectory_spec, cycles=cycles, where="trajectory")
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.spec, sort_keys=False, default_flow_style=None)
@@ -353,10 +354,6 @@ def _check_gains(kp: float, kd: float, gear: Gearbox, where: str) -> None:
 
 
 def _link(spec, i, joints, default_shapes, materials_file) -> Link:
-    from flexrobot_fatigue.material import get_material
-
-    from .dynamics.section import make_section
-
     where = f"links.{i + 1}"
     _check_keys(spec, _LINK, where)
     jref = spec.get("joint")
@@ -470,18 +467,28 @@ def _check_trajectory(robot: Robot) -> None:
     """Plan the load case once: bad trajectory keys, waypoints of the wrong width or outside the
     joint limits and velocity limits above the joints' limits raise UserError naming the key."""
     nj = len(robot.joints)
+    kind = trajectory_kind(robot.trajectory_spec)
+    if kind == FILE:
+        robot.trajectory()          # reads the file and checks it against the joint limits
+        return
     # the waypoints' width first: planning would blame the per-joint limits for a short waypoint
     wp = robot.trajectory_spec.get("waypoints")
     wp = _validate_waypoints(wp, "trajectory") if wp is not None else None
     if wp is not None and wp.shape[1] != nj:
         raise UserError(f"trajectory.waypoints have {wp.shape[1]} joint values each, the robot has {nj} "
                         f"joints ({', '.join(robot.joint_names)})")
-    traj = robot.trajectory()
-    for k, wp in enumerate(traj.waypoints_rad):
+    if kind != DOUBLE_S:            # time_optimal: planned when used (toppra), bounded by the joint limits
+        waypoints = _validate_waypoints(robot.trajectory_spec.get("waypoints"), "trajectory")
+    else:
+        traj = robot.trajectory()
+        waypoints = traj.waypoints_rad
+    for k, wp in enumerate(waypoints):
         for i, j in enumerate(robot.joints):
             if not j.q_min_rad <= wp[i] <= j.q_max_rad:
                 raise UserError(f"trajectory.waypoints.{k + 1}: {j.name} = {wp[i]:g} rad is outside "
                                 f"joints.{i + 1}.limits [{j.q_min_rad:g}, {j.q_max_rad:g}] rad")
+    if kind != DOUBLE_S:
+        return
     peak_v = traj.peaks()["velocity"]
     for i, j in enumerate(robot.joints):
         if peak_v[i] > j.v_max_rad_s * (1 + 1e-9):
@@ -552,6 +559,11 @@ def load_robot(path: str | None = None, overrides: dict | list[str] = ()) -> Rob
     if not isinstance(spec, dict):
         raise UserError(f"robot file {str(p)!r} must hold a mapping (name, joints, links, ...)")
     spec = copy.deepcopy(spec)
+    traj = spec.get("trajectory")
+    if isinstance(traj, dict) and traj.get("kind") == FILE and isinstance(traj.get("path"), str):
+        # the file's trajectory path is relative to the robot file (like materials_file); one given
+        # by --set is relative to the current directory, so this happens before the overrides
+        traj["path"] = str(p.parent / traj["path"]) if not Path(traj["path"]).is_absolute() else traj["path"]
     for key, value in _normalise_overrides(overrides):
         apply_override(spec, key, value)
     return parse_robot(spec, base_dir=p.parent)

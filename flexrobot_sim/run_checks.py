@@ -6,6 +6,7 @@ naming the key to change; the after-run finding is a FlexrobotWarning (one `flex
 from __future__ import annotations
 
 import numpy as np
+import psutil
 
 from flexrobot_common.errors import UserError, warn
 
@@ -34,8 +35,6 @@ def check_memory(n_samples: int, floats: int, *, available_bytes: int | None = N
     available memory, before anything is allocated; returns the estimate in bytes."""
     need = int(n_samples) * int(floats) * 8
     if available_bytes is None:
-        import psutil
-
         available_bytes = int(psutil.virtual_memory().available)
     if need > MEMORY_FRACTION * available_bytes:
         raise UserError(f"the run needs about {_gib(need)} for {n_samples:.4g} samples, more than "

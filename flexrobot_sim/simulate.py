@@ -6,7 +6,9 @@ continued state (concatenating them gives simulate()'s arrays).  The start is th
 equilibrium under gravity at q_d(0) (simulation.static_start), so J_osc measures the motion's
 oscillation and sag, not a drop from an undeformed start.
 
-J_osc = max_t |r_E,d(t) - r_E(t)|, with r_E,d the rigid-robot end effector at q_d(t) (paper sec. 3.2).
+J_osc = max_t |r_E,d(t) - r_E(t)|, with r_E,d the rigid-robot end effector at q_d(t) (paper sec. 3.2);
+every run also carries the other criteria of sec. 3.2 (criteria.py: orientation error, RMS, residual
+vibration and settling time in the dwells, elastic deflection) as SimResult.criteria.
 """
 
 from __future__ import annotations
@@ -17,14 +19,26 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import root
 
 from flexrobot_common.errors import UserError
 
+from . import criteria as _criteria
 from . import run_checks
 from .dynamics.control import PDGains, feedforward
-from .dynamics.integrate import NEWTON_FAILED, OK, IntegrationError, genalpha_coefficients, genalpha_run
+from .dynamics.end_effector import end_effector_pose_series
+from .dynamics.integrate import (
+    NEWTON_FAILED,
+    OK,
+    IntegrationError,
+    first_order_rhs,
+    genalpha_coefficients,
+    genalpha_run,
+)
 from .dynamics.model import build_model, gravity_torques, mass_and_rhs
 from .dynamics.stress import LOAD_NAMES, root_loads_series, stresses
+from .dynamics.subsystem_dynamics import select_forward_dynamics
+from .kernels import cold_notice
 
 
 class SimulationError(UserError, IntegrationError):
@@ -63,6 +77,11 @@ class SimResult:
     cycle_end_s: list[float]
     robot_yaml: str
     ddq_rad: np.ndarray | None = field(default=None, repr=False)   # (n, n_q) accelerations (extra)
+    ee_rot_error_rad: np.ndarray | None = field(default=None, repr=False)  # (n,) angle of R_d^T R_a
+    ee_elastic_m: np.ndarray | None = field(default=None, repr=False)      # (n, 3) r_E - r_E,rigid(q_A)
+    dwell_windows_s: list | None = None     # [(t_stop, t_next_start)] of the task's dwells after a move
+    dwell_rest_error_m: list | None = None  # per dwell: Delta r_E at rest (static equilibrium), or None
+    criteria: _criteria.Criteria | None = None   # sec. 3.2 criteria of these samples (criteria.py)
 
     def peak_stresses_pa(self) -> dict[str, tuple[float, float]]:
         """Point -> (max |sigma|, max |tau|) in Pa."""
@@ -74,11 +93,11 @@ class SimResult:
 class Simulator:
     """Stateful stepper of one robot on its (periodic) load case; used by simulate() and stream()."""
 
-    def __init__(self, robot, *, rate_hz: float = 1000.0, cycles: int | None = 1):
+    def __init__(self, robot, *, rate_hz: float = 1000.0, cycles: int | None = 1,
+                 settle_tol_m: float = _criteria.DEFAULT_SETTLE_TOL_M):
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"rate_hz = {rate_hz!r} must be a positive number")
-        from .kernels import cold_notice
-
+        self.settle_tol_m = _criteria.check_settle_tol(settle_tol_m, "settle_tol_m")
         cold_notice()           # a cold numba cache (edited kernel source): say so before compiling
         self.robot = robot
         try:
@@ -87,7 +106,8 @@ class Simulator:
             raise SimulationError(f"the model of this robot is numerically singular ({exc}); use fewer shape "
                                   f"functions or simulation.shape_functions.kind: eigen") from None
         self.gains = PDGains.from_robot(robot)
-        self.traj = robot.trajectory(cycles=1)
+        # cycles > 1 (or endless): a file trajectory must be periodic, load_case checks it
+        self.traj = robot.trajectory(cycles=1 if cycles == 1 else max(2, cycles or 2))
         # the motors must at least hold the arm at the start pose (else it falls through its limits)
         run_checks.check_gravity_hold(robot, gravity_torques(self.traj.waypoints_rad[0].astype(float),
                                                              self.model.data))
@@ -102,6 +122,14 @@ class Simulator:
         self.t_cycle_s = float(self.traj.t_cycle_s)
         self.t_task_s = self.t_cycle_s * (cycles if cycles is not None else 1)
         self.n_total = None if cycles is None else int(math.ceil(self.t_task_s * self.rate_hz - 1e-9)) + 1
+        tr = self.traj
+        self.dwell_windows_s, self.dwell_rest_error_m = [], None
+        if all(hasattr(tr, a) for a in ("segment_start_s", "segment_times_s", "dwell_s")):
+            # moves and dwells of a planned pick-and-place (a load case read from a file has none)
+            windows, waypoint = _criteria.dwell_windows(tr.segment_start_s, tr.segment_times_s, tr.dwell_s,
+                                                        tr.t_cycle_s, cycles if cycles is not None else 1)
+            self.dwell_windows_s = [tuple(map(float, w)) for w in windows]
+            self.dwell_rest_error_m = self._rest_errors(waypoint)
         self.k_out = 0           # index of the next sample to emit
         self.robot_yaml = robot.to_yaml()
         self._state = None
@@ -123,26 +151,42 @@ class Simulator:
         C[2 * nj:, 2 * nj:] = D.D_el
         return K, C
 
+    def _rest_errors(self, waypoint) -> list | None:
+        """Delta r_E of the static equilibrium at each dwell's waypoint: the value the error settles
+        to (t_settle's band is about it); None when an equilibrium is not found (the band is then
+        about each dwell's last sample, criteria.settling_times)."""
+        m = self.model
+        wps = np.unique(waypoint)
+        rest = {}
+        for k in wps:
+            q_d = self.traj.waypoints_rad[k].astype(float)
+            try:
+                q = self.static_equilibrium(q_d)
+            except SimulationError:
+                return None
+            rest[int(k)] = (m.end_effector_series(m.rigid_state(q_d)[None, :])
+                            - m.end_effector_series(q[None, :]))[0].tolist()
+        return [rest[int(k)] for k in waypoint]
+
     def _stepper(self):
         """The generalized-alpha stepper of the chosen forward dynamics (simulation.dynamics):
         the direct form here, or the O(n) recursion of subsystem_dynamics (same signature)."""
         if self.dynamics == "direct":
             return genalpha_run
-        from .dynamics.subsystem_dynamics import select_forward_dynamics
-
         return select_forward_dynamics(self.model, self.dynamics).genalpha_run
 
     def desired(self, t_s):
         """q_d, dq_d, ddq_d at times t_s (n,) -> each (n, nj); the cycle repeats with period t_cycle."""
         t = np.asarray(t_s, float)
         tm = np.mod(t, self.t_cycle_s)
+        if self.cycles == 1 and getattr(self.traj, "kind", "") == "file":
+            # a recorded motion need not end where it starts: after its end it rests at its end pose
+            tm = np.where(t >= self.t_cycle_s, self.t_cycle_s, tm)
         return self.traj.sample(tm)
 
     def static_equilibrium(self, q_d) -> np.ndarray:
         """State q with dq = 0 in equilibrium under gravity and the PD law holding q_d (motors
         pulled by kp, gravity feed-forward), found by Newton with a finite-difference Jacobian."""
-        from scipy.optimize import root
-
         D = self.model.data
         nj = D.nj
         ff = feedforward(self.model, self.gains, q_d[None, :])[0]
@@ -198,8 +242,6 @@ class Simulator:
         v[:D.nj] = dqd
         v[D.nj:2 * D.nj] = dqd
         ff = feedforward(self.model, self.gains, qd[None, :])[0]
-        from .dynamics.integrate import first_order_rhs
-
         y = np.concatenate([q, v])
         acc = first_order_rhs(y, qd, dqd, ddqd, ff, self.gains.kp, self.gains.kd, self.gains.tau_max,
                               self.presc, D)[D.n:]
@@ -280,6 +322,14 @@ class Simulator:
         ee_d = m.end_effector_series(q_rigid)
         ee_a = m.end_effector_series(Q)
         err = ee_d - ee_a
+        # orientation error and the deflection the structure causes (same q_A, q_e = 0), sec. 3.2
+        rot_err = _criteria.rotation_angle_rad(end_effector_pose_series(q_rigid, D)[1],
+                                               end_effector_pose_series(Q, D)[1])
+        q_stiff = Q.copy()
+        q_stiff[:, 2 * nj:] = 0.0
+        ee_el = ee_a - m.end_effector_series(q_stiff)
+        crit = _criteria.run_criteria(t, err, rot_err, ee_el, self.dwell_windows_s, self.settle_tol_m,
+                                      self.dwell_rest_error_m)
         loads = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V), np.ascontiguousarray(ACC), D)
         names, sig, tau, mats = stresses(self.robot, loads)
         load_names = [f"{lk.name}.root.{c}" for lk in self.robot.links for c in LOAD_NAMES]
@@ -295,15 +345,18 @@ class Simulator:
             section_load_names=load_names, section_loads=loads.reshape(len(t), -1),
             stress_point_names=names, sigma_pa=sig, tau_pa=tau, point_materials=mats,
             mass_kg=float(self.robot.mass_kg), J_osc_m=josc, t_task_s=float(t_task_s),
-            cycle_end_s=list(cycle_end_s), robot_yaml=self.robot_yaml, ddq_rad=ACC)
+            cycle_end_s=list(cycle_end_s), robot_yaml=self.robot_yaml, ddq_rad=ACC,
+            ee_rot_error_rad=rot_err, ee_elastic_m=ee_el, dwell_windows_s=list(self.dwell_windows_s),
+            dwell_rest_error_m=self.dwell_rest_error_m, criteria=crit)
 
 
-def simulate(robot, *, cycles: int = 1, rate_hz: float = 1000.0) -> SimResult:
+def simulate(robot, *, cycles: int = 1, rate_hz: float = 1000.0,
+             settle_tol_m: float = _criteria.DEFAULT_SETTLE_TOL_M) -> SimResult:
     """Simulate the whole task: `cycles` repetitions of the load-case cycle, samples at rate_hz
-    from t = 0 to the end of the task (inclusive)."""
+    from t = 0 to the end of the task (inclusive); settle_tol_m: the settling band of t_settle."""
     if isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 1:
         raise ValueError(f"cycles = {cycles!r} must be an integer >= 1")
-    sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles)
+    sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles, settle_tol_m=settle_tol_m)
     _check_memory(sim)
     raw = sim.advance(sim.n_total)
     ends = [(c + 1) * sim.t_cycle_s for c in range(cycles)]
@@ -321,12 +374,13 @@ def _check_memory(sim: Simulator) -> None:
 
 
 def stream(robot, *, chunk_s: float = 0.1, cycles: int | None = None, rate_hz: float = 1000.0,
-           kept: bool = False) -> Iterator[SimResult]:
+           kept: bool = False, settle_tol_m: float = _criteria.DEFAULT_SETTLE_TOL_M) -> Iterator[SimResult]:
     """Consecutive chunks of about chunk_s each (cycles=None: forever).  Each chunk is a SimResult
-    of its samples; J_osc_m is the chunk's maximum, cycle_end_s the cycle ends inside the chunk,
+    of its samples; J_osc_m and criteria are the chunk's own (concat_results recomputes them over
+    the whole run), cycle_end_s the cycle ends inside the chunk,
     t_task_s the task duration (one cycle when endless). kept: the caller keeps every chunk (to
     concat_results them), so the whole run's memory is checked up front as in simulate()."""
-    sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles)
+    sim = Simulator(robot, rate_hz=rate_hz, cycles=cycles, settle_tol_m=settle_tol_m)
     if kept and cycles is not None:
         _check_memory(sim)
     per = max(1, int(round(chunk_s * sim.rate_hz)))
@@ -344,9 +398,19 @@ def stream(robot, *, chunk_s: float = 0.1, cycles: int | None = None, rate_hz: f
 
 def concat_results(chunks: list[SimResult]) -> SimResult:
     """One SimResult from consecutive stream() chunks: arrays joined along time, J_osc the chunks'
-    maximum, cycle ends collected (stream() continues the state, so this is the whole run)."""
+    maximum, cycle ends collected, criteria over the joined samples (stream() continues the state,
+    so this is the whole run)."""
     first = chunks[0]
     joined = {f.name: np.concatenate([getattr(c, f.name) for c in chunks])
               for f in dataclasses.fields(first) if isinstance(getattr(first, f.name), np.ndarray)}
-    return dataclasses.replace(first, **joined, J_osc_m=max(c.J_osc_m for c in chunks),
-                               cycle_end_s=[e for c in chunks for e in c.cycle_end_s])
+    out = dataclasses.replace(first, **joined, J_osc_m=max(c.J_osc_m for c in chunks),
+                              cycle_end_s=[e for c in chunks for e in c.cycle_end_s])
+    return with_criteria(out, first.criteria.settle_tol_m) if first.criteria is not None else out
+
+
+def with_criteria(result: SimResult, settle_tol_m: float = _criteria.DEFAULT_SETTLE_TOL_M) -> SimResult:
+    """The result with its criteria (re)computed from its own series (criteria.run_criteria),
+    e.g. for another settling band without simulating again."""
+    crit = _criteria.run_criteria(result.t_s, result.ee_error_m, result.ee_rot_error_rad, result.ee_elastic_m,
+                                  result.dwell_windows_s or [], settle_tol_m, result.dwell_rest_error_m)
+    return dataclasses.replace(result, criteria=crit)

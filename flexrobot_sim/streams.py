@@ -11,17 +11,23 @@ in this order: one JointTrajectory per stream topic (header.stamp = sim time of 
 points[i].time_from_start = offset of sample i; joint_names name the channels), the latest sample
 as sensor_msgs/JointState on JOINT_STATES (link side) and MOTOR_STATES, a std_msgs/Header on
 TASK_CYCLE for each task cycle that ended within the batch (stamp = cycle end, frame_id = cycle
-index from 0), and /clock = sim time of the batch's last sample. Times are integer ns,
+index from 0), the display frames (visualization_msgs/MarkerArray on ARM_MARKERS, markers.py) of
+the batch's samples when the encoder has a MarkerStream, and /clock = sim time of the batch's last
+sample. Times are integer ns,
 t_ns = round(t_s * 1e9). Every JointTrajectory carries the run id (run_id_of, also in RUN_INFO
 and META_RUN) in header.frame_id, so consumers can tell the runs apart.
 """
 
+import hashlib
 import json
 from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
 from flexrobot_common import cdr, topics
+from flexrobot_common.mcap_writer import SIM_PUBLISHER_QOS
+from flexrobot_sim.criteria import CriteriaAccumulator
 
 DEFAULT_BATCH = 100      # samples per message: 10 messages/s/topic at 1 kHz (the per-message cost is the larger one)
 
@@ -60,9 +66,7 @@ def published_topics() -> dict[str, str]:
 
 
 def publisher_qos_dict(topic: str) -> dict:
-    """The QoS sim_node offers on a topic, as rosbag2 records it (bag.qos_dict keys)."""
-    from flexrobot_sim.bag import SIM_PUBLISHER_QOS
-
+    """The QoS sim_node offers on a topic, as rosbag2 records it (mcap_writer.qos_dict keys)."""
     if topic == topics.RUN_INFO:
         return {**SIM_PUBLISHER_QOS, "durability": "transient_local"}
     return dict(SIM_PUBLISHER_QOS)
@@ -73,19 +77,20 @@ def to_ns(t_s) -> np.ndarray:
 
 
 def _package_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("flexrobot")
     except PackageNotFoundError:
         return "0+unknown"
 
 
-_END_ONLY = ("t_task_s", "J_osc_m")            # META_RUN values known at the end of a run only
+_END_ONLY = ("t_task_s", "J_osc_m", "criteria")    # META_RUN values known at the end of a run only
 
 
-def _run_records(result, t_task_s=None, J_osc_m=None) -> dict[str, dict[str, str]]:
-    return {
+def _run_records(result, t_task_s=None, J_osc_m=None, criteria=None) -> dict[str, dict[str, str]]:
+    """META_RUN's "criteria" (JSON of criteria.Criteria.to_dict(), criteria.py) is the given one,
+    else the result's own (absent for a result without criteria)."""
+    crit = criteria if criteria is not None else getattr(result, "criteria", None)
+    records = {
         topics.META_RUN: {
             "robot_yaml": result.robot_yaml,
             "t_task_s": repr(float(result.t_task_s if t_task_s is None else t_task_s)),
@@ -95,25 +100,27 @@ def _run_records(result, t_task_s=None, J_osc_m=None) -> dict[str, dict[str, str
         },
         topics.META_POINTS: {p: result.point_materials.get(p, "") for p in result.stress_point_names},
     }
+    if crit is not None:
+        records[topics.META_RUN]["criteria"] = json.dumps(crit.to_dict(), sort_keys=True)
+    return records
 
 
 def run_id_of(result) -> str:
     """The run id: the first 16 hex digits of the SHA-256 of the run record known at the start
     (stress points, META_RUN without the end-only values, META_POINTS; JSON, sorted keys). A
     function of the run alone, so `flexrobot simulate -o` and sim_node + recorder agree."""
-    import hashlib
-
     meta = _run_records(result, t_task_s=0.0, J_osc_m=0.0)
     for key in _END_ONLY:
-        meta[topics.META_RUN].pop(key)
+        meta[topics.META_RUN].pop(key, None)
     record = {"stress_points": list(result.stress_point_names), **meta}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def run_metadata(result, *, t_task_s=None, J_osc_m=None, run_id: str | None = None) -> dict[str, dict[str, str]]:
+def run_metadata(result, *, t_task_s=None, J_osc_m=None, run_id: str | None = None,
+                 criteria=None) -> dict[str, dict[str, str]]:
     """The MCAP metadata records of a run: topics.META_RUN (with the run id, run_id_of) and
     topics.META_POINTS."""
-    meta = _run_records(result, t_task_s, J_osc_m)
+    meta = _run_records(result, t_task_s, J_osc_m, criteria)
     meta[topics.META_RUN]["run_id"] = run_id_of(result) if run_id is None else run_id
     return meta
 
@@ -139,7 +146,7 @@ class SimStreamEncoder:
     """Stateful: turns consecutive SimResult chunks of one run into the batched messages."""
 
     def __init__(self, joint_names, elastic_names, section_load_names, stress_point_names, *,
-                 batch_size: int = DEFAULT_BATCH):
+                 batch_size: int = DEFAULT_BATCH, markers=None):
         if int(batch_size) < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.batch_size = int(batch_size)
@@ -161,11 +168,15 @@ class SimStreamEncoder:
         self.t_first_s: float | None = None
         self.t_last_s: float | None = None
         self.run_id: str | None = None             # run_id_of the first chunk (or run_info's result)
+        self.criteria: CriteriaAccumulator | None = None    # the run criteria over the chunks encoded
+        # display frames (markers.MarkerStream, or None): made per chunk, sent with the batch of their sample
+        self.markers = markers
+        self._marker_frames: list[tuple[int, bytes]] = []
 
     @classmethod
-    def from_result(cls, result, *, batch_size: int = DEFAULT_BATCH) -> "SimStreamEncoder":
+    def from_result(cls, result, *, batch_size: int = DEFAULT_BATCH, markers=None) -> "SimStreamEncoder":
         return cls(result.joint_names, result.elastic_names, result.section_load_names,
-                   result.stress_point_names, batch_size=batch_size)
+                   result.stress_point_names, batch_size=batch_size, markers=markers)
 
     def _names(self, spec):
         return list(spec) if isinstance(spec, tuple) else self.names[spec]
@@ -187,6 +198,9 @@ class SimStreamEncoder:
             end = self._cycle_ends.pop(0)
             out.append(StreamMessage(topics.TASK_CYCLE, cdr.encode_header(end, str(self._cycles_announced)), end))
             self._cycles_announced += 1
+        while self._marker_frames and self._marker_frames[0][0] <= last:
+            t_frame, data = self._marker_frames.pop(0)
+            out.append(StreamMessage(topics.ARM_MARKERS, data, t_frame))
         out.append(StreamMessage(topics.CLOCK, cdr.encode_clock(last), last))
         self.samples_out += t_ns.size
 
@@ -199,9 +213,17 @@ class SimStreamEncoder:
             if self.run_id is None:
                 self.run_id = run_id_of(chunk)
             rows = sample_rows(chunk)
+            if self.markers is not None:      # (the whole chunk at once: the frames are vectorised)
+                self._marker_frames += self.markers.frames(t_ns, rows["q_A_rad"], rows["q_e"],
+                                                           rows["_ee"][:, 0:3], rows["_ee"][:, 3:6])
             if t_ns.size > 1:
                 self._dt_ns = int(t_ns[1] - t_ns[0])
             self.J_osc_m = max(self.J_osc_m, float(chunk.J_osc_m))
+            if getattr(chunk, "criteria", None) is not None:
+                if self.criteria is None:
+                    self.criteria = CriteriaAccumulator(chunk.dwell_windows_s or [], chunk.criteria.settle_tol_m,
+                                                        chunk.dwell_rest_error_m)
+                self.criteria.update(chunk.t_s, chunk.ee_error_m, chunk.ee_rot_error_rad, chunk.ee_elastic_m)
             self.t_first_s = float(chunk.t_s[0]) if self.t_first_s is None else self.t_first_s
             self.t_last_s = float(chunk.t_s[-1])
             for end in to_ns(getattr(chunk, "cycle_end_s", ())):
@@ -230,17 +252,20 @@ class SimStreamEncoder:
         return out
 
     # -- run description ----------------------------------------------------------------------
-    def run_info(self, result, *, final: bool, t_task_s=None, J_osc_m=None) -> dict:
-        """RUN_INFO content: the META_RUN and META_POINTS records of `result` (t_task_s and J_osc_m
-        may be given; J_osc_m defaults to the running max over the chunks encoded); the start
-        version lacks t_task_s and J_osc_m (known at the end only)."""
+    def run_info(self, result, *, final: bool, t_task_s=None, J_osc_m=None, criteria=None) -> dict:
+        """RUN_INFO content: the META_RUN and META_POINTS records of `result` (t_task_s, J_osc_m
+        and criteria may be given; J_osc_m and criteria default to the run over the chunks encoded);
+        the start version lacks t_task_s, J_osc_m and criteria (known at the end only)."""
         if self.run_id is None:
             self.run_id = run_id_of(result)
+        if criteria is None and self.criteria is not None:
+            criteria = self.criteria.result()
         meta = run_metadata(result, t_task_s=0.0 if t_task_s is None and not final else t_task_s,
-                            J_osc_m=self.J_osc_m if J_osc_m is None else J_osc_m, run_id=self.run_id)
+                            J_osc_m=self.J_osc_m if J_osc_m is None else J_osc_m, run_id=self.run_id,
+                            criteria=criteria)
         if not final:
             for key in _END_ONLY:
-                meta[topics.META_RUN].pop(key)
+                meta[topics.META_RUN].pop(key, None)
         return {"final": final, "run_id": self.run_id, "stress_points": self.stress_point_names, **meta}
 
     @property

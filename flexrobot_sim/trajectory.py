@@ -272,11 +272,12 @@ def check_limits(traj: Trajectory, v_max, a_max, j_max, *, joint_names=None, whe
     return peaks
 
 
-_SPEC_KEYS = ("waypoints", "v_max", "a_max", "j_max", "dwell", "cycles")
+_SPEC_KEYS = ("waypoints", "v_max", "a_max", "j_max", "dwell", "cycles", "kind")
+KIND = "double_s"       # trajectory.kind of this module's load case (the default kind)
 
 
 def plan_from_spec(spec: dict, *, cycles: int | None = None, where: str = "trajectory") -> Trajectory:
-    """Plan from a YAML mapping {waypoints: [[rad, ...], ...], v_max, a_max, j_max, dwell (s), cycles}.
+    """Plan from a YAML mapping {kind: double_s, waypoints: [[rad, ...], ...], v_max, a_max, j_max, dwell (s), cycles}.
 
     `cycles` overrides spec['cycles'] (default 1).
     """
@@ -288,6 +289,8 @@ def plan_from_spec(spec: dict, *, cycles: int | None = None, where: str = "traje
     for key in _SPEC_KEYS[:4]:
         if key not in spec:
             raise UserError(f"{where}.{key} is missing")
+    if spec.get("kind", KIND) != KIND:
+        raise UserError(f"{where}.kind = {spec['kind']!r} is not {KIND!r} (flexrobot_sim.load_case plans every kind)")
     n = spec.get("cycles", 1) if cycles is None else cycles
     return plan_pick_and_place(spec["waypoints"], spec["v_max"], spec["a_max"], spec["j_max"],
                                spec.get("dwell", 0.0), n, where=where)

@@ -10,8 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexrobot_common.errors import UserError
-from flexrobot_fatigue.accumulator import DamageAccumulator
-from flexrobot_fatigue.lifetime import analyse_point
+from flexrobot_fatigue.accumulator import DamageAccumulator, analyse_point
 from flexrobot_fatigue.material import get_material
 from flexrobot_fatigue.miner import miner_damage
 

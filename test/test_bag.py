@@ -14,7 +14,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from flexrobot_common import cdr, topics
+from flexrobot_common import cdr, mcap_writer, topics
 from flexrobot_common.errors import UserError
 from flexrobot_sim import bag, streams
 
@@ -71,8 +71,8 @@ def rosbags_messages(path):
 
 
 def test_message_definition_is_rosbag2_concatenation():
-    text = bag.message_definition("trajectory_msgs/msg/JointTrajectory")
-    share = Path(bag._interface_file("trajectory_msgs/msg/JointTrajectory", ".msg")).parent.parent.parent
+    text = mcap_writer.message_definition("trajectory_msgs/msg/JointTrajectory")
+    share = Path(mcap_writer._interface_file("trajectory_msgs/msg/JointTrajectory", ".msg")).parent.parent.parent
     parts = text.split("\n" + "=" * 80 + "\n")
     assert parts[0] == (share / "trajectory_msgs/msg/JointTrajectory.msg").read_text()
     names = [p.split("\n", 1)[0] for p in parts[1:]]
@@ -88,7 +88,7 @@ def test_message_definition_is_rosbag2_concatenation():
 
 def test_unknown_type_is_a_user_error():
     with pytest.raises(UserError, match="no_such_msgs"):
-        bag.message_definition("no_such_msgs/msg/Thing")
+        mcap_writer.message_definition("no_such_msgs/msg/Thing")
 
 
 def test_write_run_mcap_reads_back_with_both_readers(tmp_path):
@@ -111,7 +111,9 @@ def test_write_run_mcap_reads_back_with_both_readers(tmp_path):
         assert qos[0]["durability"] == ("transient_local" if topic == topics.RUN_INFO else "volatile")
 
     n_batches = -(-res.t_s.size // streams.DEFAULT_BATCH)
-    counts = {t: summary.statistics.channel_message_counts[c.id] for t, c in by_topic.items()}
+    # a channel with no message (markers of a result without a robot description) has no count entry
+    counts = {t: summary.statistics.channel_message_counts.get(c.id, 0) for t, c in by_topic.items()}
+    assert counts[topics.ARM_MARKERS] == 0
     for topic in streams.TRAJECTORY_STREAMS:
         assert counts[topic] == n_batches
     assert counts[topics.CLOCK] == counts[topics.JOINT_STATES] == n_batches
@@ -164,7 +166,7 @@ def test_batches_continue_across_chunks():
 def test_qos_yaml_is_what_rosbags_parses():
     from rosbags.rosbag2.metadata import parse_qos
 
-    text = bag.qos_yaml([bag.SIM_PUBLISHER_QOS, {"durability": "transient_local"}])
+    text = mcap_writer.qos_yaml([mcap_writer.SIM_PUBLISHER_QOS, {"durability": "transient_local"}])
     parsed = parse_qos(text)
     assert [q.durability.name for q in parsed] == ["VOLATILE", "TRANSIENT_LOCAL"]
     assert parsed[0].deadline.sec == 9223372036 and parsed[0].deadline.nsec == 854775807
@@ -175,7 +177,7 @@ def test_unclosed_writer_leaves_an_mcap_the_replay_reads_as_truncated(tmp_path):
 
     res = analytic_result(n=400)
     out = tmp_path / "cut.mcap"
-    w = bag.Ros2McapWriter(out)
+    w = mcap_writer.Ros2McapWriter(out)
     w.add_topic(topics.STRESS, "trajectory_msgs/msg/JointTrajectory")
     for m in streams.SimStreamEncoder.from_result(res).encode(res, final=True):
         if m.topic == topics.STRESS:

@@ -12,7 +12,7 @@ from flexrobot_fatigue.cli import main as fatigue_main
 from flexrobot_fatigue.material import get_material
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_replay import write_stress_mcap  # noqa: E402
+from helpers import write_stress_mcap  # noqa: E402
 
 FLEXROBOT = Path(sys.executable).parent / "flexrobot"
 PER_PERIOD = 40

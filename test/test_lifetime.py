@@ -8,8 +8,8 @@ import pytest
 import rainflow
 
 from flexrobot_common.errors import UserError
+from flexrobot_fatigue.accumulator import analyse_point
 from flexrobot_fatigue.cutting_plane import shear_on_planes
-from flexrobot_fatigue.lifetime import analyse_point
 from flexrobot_fatigue.material import get_material
 from flexrobot_fatigue.miner import miner_damage
 

@@ -8,9 +8,9 @@ from flexrobot_common import cdr, topics
 from flexrobot_common.errors import UserError
 from flexrobot_fatigue.accumulator import DamageAccumulator
 from flexrobot_fatigue.material import get_material
-from flexrobot_fatigue.nodes.common import StressChecker, decode_stress
 from flexrobot_fatigue.nodes.fatigue_node import FatigueAnalysis
 from flexrobot_fatigue.nodes.lifetime_monitor import ServiceLife
+from flexrobot_fatigue.nodes.stress_input import StressChecker, decode_stress
 
 POINTS = ["link1.root.c1", "link1.root.c2", "link2.root.c1"]
 MINER = "elementary"          # damages below the endurance limit too: every sample counts

@@ -10,7 +10,7 @@ import subprocess
 import sys
 
 import pytest
-from test_ros_support import (
+from ros_helpers import (
     MODULES,
     SIM_PARAMS,
     NodeProcess,

@@ -20,10 +20,9 @@ import numpy as np
 import pytest
 import rainflow
 
-from flexrobot_fatigue.accumulator import _cycle
+from flexrobot_fatigue.accumulator import _cycle, analyse_point
 from flexrobot_fatigue.cutting_plane import plane_coefficients
 from flexrobot_fatigue.haigh import haigh_code
-from flexrobot_fatigue.lifetime import analyse_point
 from flexrobot_fatigue.material import get_material
 from flexrobot_fatigue.periodic import PeriodicEstimate, analyse_period, last_cycle
 from flexrobot_fatigue.woehler import miner_code

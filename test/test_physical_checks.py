@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import VENV_BIN
-from test_sim_link import BETA_L
-from test_sim_support import S355, single_link_spec, tube
+from helpers import BETA_L, S355, single_link_spec, tube
 
 FLEXROBOT = str(VENV_BIN / "flexrobot")
 

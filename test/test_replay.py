@@ -1,69 +1,14 @@
 """MCAP replay: real MCAP files written with mcap_ros2 and the full rosbag2-style message definition."""
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import joint_trajectory_definition, write_stress_mcap
 from mcap_ros2.writer import Writer
 
 from flexrobot_common import topics
 from flexrobot_common.errors import UserError
 from flexrobot_fatigue.replay import STRESS_TYPE, read_stress_series
-
-SHARE = Path(sys.prefix) / "share"
-_DEPENDENCIES = (("std_msgs", "Header"), ("builtin_interfaces", "Time"),
-                 ("trajectory_msgs", "JointTrajectoryPoint"), ("builtin_interfaces", "Duration"))
-
-
-def _msg(pkg: str, name: str) -> str:
-    return (SHARE / pkg / "msg" / f"{name}.msg").read_text()
-
-
-def joint_trajectory_definition() -> str:
-    """rosbag2's concatenated ros2msg text: the main definition, then per dependency a line of 80 '=',
-    'MSG: pkg/Type' and its definition."""
-    parts = [_msg("trajectory_msgs", "JointTrajectory")]
-    for pkg, name in _DEPENDENCIES:
-        parts.append("=" * 80 + f"\nMSG: {pkg}/{name}\n" + _msg(pkg, name))
-    return "\n".join(parts)
-
-
-def _time(ns: int) -> dict:
-    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
-
-
-def write_stress_mcap(path, t_ns, sigma_pa, tau_pa, point_names, materials=None, batch=50,
-                      extra_topic=False, chunk_size=4096, irregular=False):
-    """Write a stress stream as the contract says: one JointTrajectory per batch of samples,
-    header.stamp = first sample, time_from_start = offsets, positions = <point>.sigma, <point>.tau."""
-    sigma_pa = np.asarray(sigma_pa, dtype=float).reshape(len(t_ns), -1)
-    tau_pa = np.asarray(tau_pa, dtype=float).reshape(len(t_ns), -1)
-    names = topics.stress_channels(point_names)
-    with open(path, "wb") as f:
-        w = Writer(f, chunk_size=chunk_size)
-        schema = w.register_msgdef(STRESS_TYPE, joint_trajectory_definition())
-        if extra_topic:
-            header_schema = w.register_msgdef("std_msgs/msg/Header", _msg("std_msgs", "Header") + "\n" + "=" * 80
-                                              + "\nMSG: builtin_interfaces/Time\n" + _msg("builtin_interfaces", "Time"))
-        for start in range(0, len(t_ns), batch):
-            stamp = int(t_ns[start])
-            points = []
-            for i in range(start, min(start + batch, len(t_ns))):
-                row = []
-                for j in range(len(point_names)):
-                    row += [float(sigma_pa[i, j]), float(tau_pa[i, j])]
-                vel = [0.0] * len(row) if irregular and i == start else []   # points of unequal layout
-                points.append({"positions": row, "velocities": vel, "accelerations": [], "effort": [],
-                               "time_from_start": _time(int(t_ns[i]) - stamp)})
-            msg = {"header": {"stamp": _time(stamp), "frame_id": ""}, "joint_names": names, "points": points}
-            w.write_message(topics.STRESS, schema, msg, log_time=stamp, publish_time=stamp)
-            if extra_topic:
-                w.write_message(topics.TASK_CYCLE, header_schema, {"stamp": _time(stamp), "frame_id": "0"},
-                                log_time=stamp)
-        if materials:
-            w.add_metadata(topics.META_POINTS, dict(materials))
-        w.finish()
 
 
 def _series(n=1200, p=2, seed=0):

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 from conftest import VENV_BIN
-from test_ros_support import NodeProcess, nodes_stopped
+from ros_helpers import NodeProcess, nodes_stopped
 
 from flexrobot_common import topics
 from flexrobot_common.errors import UserError
@@ -63,7 +63,7 @@ def cut_in_half(src, dst):
 
 
 def fatigue_results(msgs: list) -> dict:
-    from test_ros_support import fatigue_values
+    from ros_helpers import fatigue_values
 
     return fatigue_values(msgs[-1])
 
@@ -72,10 +72,10 @@ def test_readme_replay_example_gives_the_damage_of_flexrobot_fatigue(ros_env, tm
     """README: `fatigue_node &` then `player_node --ros-args -p bag:=run.mcap -p rate:=0.0`, the
     player's command exactly as written: the player waits for the fatigue node by itself, and
     the node's damage per point equals `flexrobot fatigue` of the same file."""
-    from test_ros_support import collect, ros_node, spin_until
+    from ros_helpers import collect, ros_node, spin_until
     from trajectory_msgs.msg import JointTrajectory
 
-    from flexrobot_fatigue.nodes.common import output_qos
+    from flexrobot_common.ros_node import output_qos
 
     expected = cli_fatigue(run_mcap)
     with ros_node(ros_env) as (node, ex):
@@ -89,7 +89,7 @@ def test_readme_replay_example_gives_the_damage_of_flexrobot_fatigue(ros_env, tm
                                      "-p", "rate:=0.0"], env=ros_env, cwd=tmp_path, capture_output=True,
                                     text=True, timeout=300)
             assert player.returncode == 0, player.stderr
-            assert "playing" in player.stderr and "played 323 messages" in player.stderr
+            assert "playing" in player.stderr and "played 419 messages" in player.stderr
             assert "nobody received" not in player.stderr
             t_task = max(p["t_task_s"] for p in expected.values())
 
@@ -125,7 +125,7 @@ def test_player_waits_and_warns_when_nobody_listens(ros_env, tmp_path, run_mcap)
     with nodes_stopped(player):
         assert player.wait(120) == 0, player.log
     assert "no consumer of /flexrobot/stress, /flexrobot/run_info after 1 s" in player.log
-    assert "published all 323 messages to no subscriber: nobody received them" in player.log
+    assert "published all 419 messages to no subscriber: nobody received them" in player.log
 
 
 @pytest.mark.parametrize("damage", ["bit_flip", "truncated"])
@@ -145,7 +145,7 @@ def test_player_plays_the_intact_part_of_a_truncated_file_when_allowed(ros_env, 
 
     cut = cut_in_half(run_mcap, tmp_path / "cut.mcap")
     intact = len(read_mcap(cut, allow_truncated=True).messages)
-    assert 0 < intact < 323
+    assert 0 < intact < 419
     player = NodeProcess("player_node", {"bag": str(cut), "rate": 0.0, "wait_timeout_s": 0.0,
                                          "allow_truncated": True}, ros_env, tmp_path)
     with nodes_stopped(player):

@@ -1,6 +1,6 @@
 """`flexrobot review` and live streaming: every recording is read back from its .rrd and checked.
 
-Inputs: a run MCAP written with the project's writer (bag.Ros2McapWriter + cdr) from analytic
+Inputs: a run MCAP written with the project's writer (mcap_writer.Ros2McapWriter + cdr) from analytic
 signals, a real simulated run (simulate + write_run_mcap), and a study directory written with the
 study's own results/store code. Checks: entity paths and row counts, values round-tripped from the
 MCAP, the fatigue panel against the closed-form damage of a fully reversed stress, the 3D link
@@ -8,19 +8,16 @@ deflection against the unit-tip shape functions, the CLI's error contract, live 
 headless `rerun --save` server.
 """
 
-import collections
 import math
-import socket
 import subprocess
-import time
 
 import numpy as np
 import pytest
-import rerun as rr
+from rerun_helpers import _received, read_rrd
 
 from flexrobot_common import cdr, topics
+from flexrobot_common.mcap_writer import Ros2McapWriter
 from flexrobot_fatigue.material import get_material
-from flexrobot_sim.bag import Ros2McapWriter
 from flexrobot_sim.review.blueprint import RUN_APP, STUDY_APP
 from flexrobot_sim.review.reader import read_run
 from flexrobot_sim.review.review import ReviewOptions, review
@@ -92,29 +89,6 @@ def analytic_rrd(analytic):
     out = analytic["mcap"].with_suffix(".rrd")
     result = review(analytic["mcap"], out)
     return out, result
-
-
-# --- reading recordings back ---------------------------------------------------------------------
-def read_rrd(path):
-    """{recording name: (application id, {entity: temporal rows}, {entity: {component: value}})}."""
-    reader = rr.chunk.RrdReader(path)
-    out = {}
-    for store in reader.recordings():
-        rows, static = collections.Counter(), collections.defaultdict(dict)
-        temporal = collections.defaultdict(list)
-        for c in reader.stream(store=store).to_chunks():
-            rb = c.to_record_batch()
-            cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if ":" in n}
-            for t in c.timeline_names:                      # durations as integer ns
-                cols[t] = rb.column(t).cast("int64").to_pylist()
-            if c.is_static:
-                static[c.entity_path].update({k: v[-1] for k, v in cols.items()})
-            else:
-                rows[c.entity_path] += c.num_rows
-                temporal[c.entity_path].append(cols)
-        name = static["/__properties"].get("RecordingInfo:name", [store.recording_id])[0]
-        out[name] = (store.application_id, rows, static, temporal)
-    return out
 
 
 def column(temporal, entity, component):
@@ -259,7 +233,7 @@ def test_messages_with_trailing_padding_decode_like_exact_ones(analytic, tmp_pat
 
 # --- a real simulated run -------------------------------------------------------------------------
 def test_a_simulated_run_reviews_with_its_own_lifetime(tmp_path):
-    from flexrobot_fatigue.lifetime import analyse_point
+    from flexrobot_fatigue.accumulator import analyse_point
     from flexrobot_sim.bag import write_run_mcap
     from flexrobot_sim.robot import load_robot
     from flexrobot_sim.simulate import simulate
@@ -438,42 +412,6 @@ def test_figures_of_a_run(analytic, study_dir, tmp_path):
     d, study = study_dir
     result = review(d, tmp_path / "s.rrd", options=ReviewOptions(figures_dir=tmp_path / "g", runs="none"))
     assert result.figures == []                                  # no runs reviewed, no run figures
-
-
-# --- live ---------------------------------------------------------------------------------------
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def headless_viewer(tmp_path):
-    """A rerun gRPC server that saves what it receives (no window): `rerun --port P --save FILE`."""
-    port, path = _free_port(), tmp_path / "received.rrd"
-    proc = subprocess.Popen([rerun_executable(), "--port", str(port), "--save", str(path)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        yield f"127.0.0.1:{port}", path
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
-
-
-def _received(path, ready, attempts=100):
-    """The recordings the server saved, once ready(recordings) holds (it writes asynchronously);
-    the last read otherwise (the assertions then say what is missing)."""
-    recs = {}
-    for _ in range(attempts):
-        if path.exists():
-            try:
-                recs = read_rrd(path)
-            except (RuntimeError, ValueError, OSError):
-                recs = {}
-            if ready(recs):
-                return recs
-        time.sleep(0.1)
-    return recs
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")     # the server's file is still open

@@ -1,6 +1,6 @@
 """`flexrobot simulate --rerun ADDR` and `flexrobot study --rerun ADDR` stream to a viewer as they run.
 
-A headless `rerun --save` server (test_review's fixture) receives the streams; the saved .rrd is read
+A headless `rerun --save` server (conftest's fixture) receives the streams; the saved .rrd is read
 back and its entities and row counts are checked against the run's samples and the study's
 configurations; the live run prints and writes exactly what a run without --rerun does.
 """
@@ -12,8 +12,7 @@ import math
 import numpy as np
 import pytest
 import rerun as rr
-import test_review
-from test_review import _received
+from rerun_helpers import _received
 
 from flexrobot_sim.cli import main
 from flexrobot_sim.review.blueprint import RUN_APP, STUDY_APP
@@ -21,7 +20,12 @@ from flexrobot_sim.review.shape3d import frame_indices
 
 SHORT = "trajectory.dwell=0.1"          # the default robot and load case, shorter pauses
 NO_FOOTER = "ignore:RRD file has no footer"     # the server's file is still open while it is read
-viewer = test_review.headless_viewer    # fixture: `rerun --port P --save FILE`, yields (address, FILE)
+
+
+@pytest.fixture
+def viewer(headless_viewer):
+    """conftest's `rerun --port P --save FILE` server: (address, FILE)."""
+    return headless_viewer
 
 
 def static_history(path, recording: str, entity: str, component: str) -> list:

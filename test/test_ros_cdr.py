@@ -8,11 +8,10 @@ import sys
 import textwrap
 
 import numpy as np
+from ros_helpers import collect, ros_node, spin_until
 from rosbags.typesys import Stores, get_typestore
-from test_ros_support import collect, ros_node, spin_until
 
-from flexrobot_common import cdr
-from flexrobot_sim import bag
+from flexrobot_common import cdr, mcap_writer
 
 PUBLISHER = textwrap.dedent("""
     import json, sys, time
@@ -114,11 +113,11 @@ def test_encoders_equal_wire_bytes_of_typed_publisher(ros_env, tmp_path):
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             spin_until(ex, lambda: sum(map(len, got.values())) == len(cases), 60, "all typed messages")
-            # the type hashes the graph announces are those bag.py writes into the channel metadata
+            # the type hashes the graph announces are those mcap_writer.py writes into the channel metadata
             for k in types:
                 info = node.get_publishers_info_by_topic(f"/cdr/{k}")
                 assert info, k
-                assert str(info[0].topic_type_hash) == bag.type_hash(info[0].topic_type)
+                assert str(info[0].topic_type_hash) == mcap_writer.type_hash(info[0].topic_type)
         finally:
             out, err = pub.communicate(timeout=60)
         assert pub.returncode == 0, err

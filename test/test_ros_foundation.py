@@ -59,9 +59,12 @@ def test_two_processes_exchange_messages_over_dds(ros_env):
 
 
 def test_share_directory_found_without_ament_prefix_path():
-    """The wheels leave AMENT_PREFIX_PATH unset; importing flexrobot_fatigue makes the index work."""
-    code = ("import flexrobot_sim; from ament_index_python.packages import get_package_share_directory as g;"
-            "import pathlib; p = pathlib.Path(g('flexrobot')); print(p);"
+    """The wheels leave AMENT_PREFIX_PATH unset; importing the packages leaves it so (no import side
+    effects), and paths.share_directory() (ensure_ament_prefix, called explicitly) makes the index work."""
+    code = ("import os, flexrobot_sim, flexrobot_fatigue; assert 'AMENT_PREFIX_PATH' not in os.environ;"
+            "from flexrobot_common.paths import share_directory;"
+            "from ament_index_python.packages import get_package_share_directory as g;"
+            "import pathlib; p = share_directory(); assert p == pathlib.Path(g('flexrobot')); print(p);"
             "assert (p / 'package.xml').exists() and (p / 'config').is_dir()")
     env = {k: v for k, v in __import__("os").environ.items() if k != "AMENT_PREFIX_PATH"}
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)

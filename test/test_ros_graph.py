@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from test_ros_support import (
+from ros_helpers import (
     SIM_PARAMS,
     NodeProcess,
     collect,

@@ -9,7 +9,8 @@ import sys
 import time
 
 import numpy as np
-from test_ros_support import (
+from helpers import stress_series
+from ros_helpers import (
     SIM_PARAMS,
     NodeProcess,
     collect,
@@ -31,15 +32,6 @@ from flexrobot_sim import streams
 MINER = "elementary"
 
 
-def stress_series(n=600, points=("link1.root.c1", "link1.root.c2"), seed=3):
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) * 1_000_000
-    base = np.sin(2 * np.pi * 3 * t * 1e-9)[:, None]
-    sigma = 8e7 * base * np.array([1.0, 0.6])[: len(points)] + 1e6 * rng.standard_normal((n, len(points)))
-    tau = 2e7 * np.cos(2 * np.pi * 5 * t * 1e-9)[:, None] * np.ones(len(points))
-    return list(points), t, sigma, tau
-
-
 def stress_bytes(points, t, sigma, tau, names=None, values=None):
     names = names or topics.stress_channels(points)
     if values is None:
@@ -53,7 +45,7 @@ def announce_run(node, points, material="S355", readers=1):
     from rclpy.duration import Duration
     from std_msgs.msg import String
 
-    from flexrobot_fatigue.nodes.common import run_info_qos
+    from flexrobot_common.ros_node import run_info_qos
 
     pub = node.create_publisher(String, topics.RUN_INFO, run_info_qos())
     info = {"final": False, "run_id": "", "stress_points": list(points),
@@ -73,9 +65,10 @@ def test_malformed_stress_messages_are_rejected_damage_untouched(ros_env, tmp_pa
     from rclpy.serialization import deserialize_message
     from trajectory_msgs.msg import JointTrajectory
 
+    from flexrobot_common.ros_node import stream_qos
     from flexrobot_fatigue.accumulator import DamageAccumulator
     from flexrobot_fatigue.material import get_material
-    from flexrobot_fatigue.nodes.common import level_for, stream_qos
+    from flexrobot_fatigue.nodes.fatigue_params import level_for
     from flexrobot_fatigue.nodes.lifetime_monitor import ServiceLife
 
     points, t, sigma, tau = stress_series()
@@ -157,9 +150,9 @@ def test_monitor_state_survives_kill_9(ros_env, tmp_path):
     """kill -9 mid-stream: the file holds a consistent prefix of the stream, and a restart resumes it."""
     from trajectory_msgs.msg import JointTrajectory
 
+    from flexrobot_common.ros_node import stream_qos
     from flexrobot_fatigue.accumulator import DamageAccumulator
     from flexrobot_fatigue.material import get_material
-    from flexrobot_fatigue.nodes.common import stream_qos
     from flexrobot_fatigue.nodes.lifetime_monitor import ServiceLife
 
     points, t, sigma, tau = stress_series(n=3000)

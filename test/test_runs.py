@@ -10,8 +10,8 @@ import signal
 
 import numpy as np
 import pytest
-from test_ros_nodes import stress_series
-from test_ros_support import NodeProcess, collect, fatigue_values, nodes_stopped, ros_node, spin_until
+from helpers import stress_series
+from ros_helpers import NodeProcess, collect, fatigue_values, nodes_stopped, ros_node, spin_until
 
 from flexrobot_common import cdr, topics
 from flexrobot_fatigue import state_file
@@ -40,7 +40,7 @@ class Publishers:
         from std_msgs.msg import String
         from trajectory_msgs.msg import JointTrajectory
 
-        from flexrobot_fatigue.nodes.common import run_info_qos, stream_qos
+        from flexrobot_common.ros_node import run_info_qos, stream_qos
 
         self.stress = node.create_publisher(JointTrajectory, topics.STRESS, stream_qos())
         self.info = node.create_publisher(String, topics.RUN_INFO, run_info_qos())

@@ -6,7 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import VENV_BIN
-from test_sim_support import default_spec
+from helpers import default_spec
 
 from flexrobot_sim.robot import load_robot, parse_robot
 from flexrobot_sim.simulate import simulate, stream

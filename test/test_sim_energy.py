@@ -3,8 +3,8 @@ energy, and a free swing (no damping, control or gravity) keeps T + V constant."
 
 import numpy as np
 import pytest
+from helpers import default_spec
 from scipy.integrate import solve_ivp
-from test_sim_support import default_spec
 
 from flexrobot_sim.dynamics.integrate import first_order_rhs
 from flexrobot_sim.dynamics.model import build_model, energy, mechanical_mass_and_bias

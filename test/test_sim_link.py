@@ -5,13 +5,12 @@ import math
 
 import numpy as np
 import pytest
-from test_sim_support import S355, single_link_spec, tube
+from helpers import BETA_L, S355, single_link_spec, tube
 
 from flexrobot_sim.dynamics.modes import held_equilibrium, robot_modes
 from flexrobot_sim.dynamics.stress import curvature_loads, root_loads_series
 from flexrobot_sim.robot import parse_robot
 
-BETA_L = np.array([1.8751041, 4.6940911, 7.8547574])
 L = 0.6
 
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_sim_support import S355, single_link_spec, tube
+from helpers import S355, single_link_spec, tube
 
 from flexrobot_sim.dynamics.integrate import IntegrationError
 from flexrobot_sim.dynamics.stress import axial_extension

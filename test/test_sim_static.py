@@ -4,7 +4,7 @@ compliance and cantilever bending of both links (tip force, tip moment, self-wei
 
 import numpy as np
 import pytest
-from test_sim_support import default_spec
+from helpers import default_spec
 
 from flexrobot_sim.robot import parse_robot
 from flexrobot_sim.simulate import simulate

@@ -1,48 +1,14 @@
 """Robot descriptions for the simulator's verification tests (closed-form cases), and the
 description checks of flexrobot_sim.robot (dotted-key overrides, bad input naming the key)."""
 
-import copy
 import math
 
 import pytest
 import yaml
+from helpers import default_spec, single_link_spec, tube
 
 from flexrobot_common.errors import UserError
 from flexrobot_sim.robot import load_robot, parse_robot
-
-S355 = dict(E=210e9, G=81e9, rho=7850.0)
-
-
-def single_link_spec(*, n_v=4, n_w=4, n_t=3, L=0.6, a=0.035, t=0.004, prescribed=True, gravity=(0, 0, 0),
-                     payload=0.0, pcog=(0, 0, 0), pinertia=(0, 0, 0), axis=(0, -1, 0), stiffening=True,
-                     torsion="bredt", damping=0.0, waypoints=((0.0,), (0.0,)), v_max=1.0, a_max=1.0,
-                     j_max=1.0, dwell=0.5, kind="poly"):
-    """One joint (driven kinematically by default) carrying one S355 hollow-square link along x."""
-    return {
-        "name": "single-link", "gravity": list(gravity),
-        "joints": [{"name": "root", "axis": list(axis), "prescribed": prescribed,
-                    "gearbox": {"ratio": 1.0, "stiffness": 1e6, "damping": 0.0, "rotor_inertia": 1.0,
-                                "torque_max": 1e9},
-                    "housing": {"mass": 0.0}, "limits": {"q_min": -1e4, "q_max": 1e4}}],
-        "links": [{"joint": "root", "length": L, "material": "S355",
-                   "section": {"profile": "hollow_square", "a": a, "t": t, "torsion": torsion}}],
-        "payload": {"mass": payload, "cog": list(pcog), "inertia": list(pinertia)},
-        "trajectory": {"waypoints": [list(w) for w in waypoints], "v_max": v_max, "a_max": a_max,
-                       "j_max": j_max, "dwell": dwell},
-        "simulation": {"shape_functions": {"kind": kind, "v": n_v, "w": n_w, "theta": n_t},
-                       "geometric_stiffening": stiffening, "structural_damping": damping},
-    }
-
-
-def default_spec() -> dict:
-    """The shipped robot description as a mapping (to edit in tests)."""
-    return copy.deepcopy(load_robot().spec)
-
-
-def tube(a=0.035, t=0.004):
-    A = a * a - (a - 2 * t) ** 2
-    I = (a**4 - (a - 2 * t) ** 4) / 12
-    return A, I
 
 
 # ----------------------------------------------------------------------------- robot.py checks

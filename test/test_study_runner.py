@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from flexrobot_common.errors import UserError
-from flexrobot_fatigue.lifetime import analyse_point
+from flexrobot_fatigue.accumulator import analyse_point
 from flexrobot_fatigue.material import get_material
 from flexrobot_sim.dynamics.section import HollowSquare
 from flexrobot_sim.study.results import FIXED_COLUMNS, Row, choose, read_csv

@@ -217,3 +217,12 @@ def test_plan_from_spec():
         plan_from_spec({**spec, "speed": 1}, where="load_case")
     with pytest.raises(UserError, match=r"trajectory\.j_max is missing"):
         plan_from_spec({k: v for k, v in spec.items() if k != "j_max"})
+
+
+def test_kind_double_s_is_the_default_and_the_same_plan():
+    spec = {"waypoints": WP3, "v_max": V3, "a_max": A3, "j_max": J3, "dwell": 0.2}
+    same = plan_from_spec({**spec, "kind": "double_s"})
+    ref = plan_from_spec(spec)
+    assert np.array_equal(same.segment_times_s, ref.segment_times_s) and same.t_task_s == ref.t_task_s
+    with pytest.raises(UserError, match=r"trajectory\.kind = 'time_optimal' is not 'double_s'"):
+        plan_from_spec({**spec, "kind": "time_optimal"})

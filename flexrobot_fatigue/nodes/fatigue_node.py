@@ -39,10 +39,17 @@ import math
 import sys
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from std_msgs.msg import Header, String
+from trajectory_msgs.msg import JointTrajectory
 
-from flexrobot_common import cdr, topics
+from flexrobot_common import cdr, ros_node, ros_params, topics
 from flexrobot_common.errors import UserError
-from flexrobot_fatigue.nodes import common
+from flexrobot_fatigue.accumulator import DamageAccumulator, check_times
+from flexrobot_fatigue.material import DEFAULT_MATERIAL
+from flexrobot_fatigue.nodes import fatigue_params, stress_input
+from flexrobot_fatigue.periodic import PeriodicEstimate
+from flexrobot_fatigue.replay import read_stress_series
 
 
 class FatigueAnalysis:
@@ -50,14 +57,14 @@ class FatigueAnalysis:
 
     def __init__(self, *, material: str = "", angles_deg=None, haigh: str = "fkm", miner: str = "original",
                  materials_path: str | None = None, feed_block_samples: int = 1000):
-        self.angles_deg, self.materials = common.checked_analysis(material, angles_deg, haigh, miner, materials_path)
+        self.angles_deg, self.materials = fatigue_params.checked_analysis(material, angles_deg, haigh, miner, materials_path)
         self.haigh, self.miner = haigh, miner
         self.material = material
         if int(feed_block_samples) < 1:
             raise UserError(f"feed_block_samples must be >= 1, got {feed_block_samples}")
         self.feed_block_samples = int(feed_block_samples)
         self.point_materials: dict[str, str] | None = None
-        self.checker = common.StressChecker()
+        self.checker = stress_input.StressChecker()
         self.accs: dict = {}
         self.run_id: str | None = None                # the current run's id (None: no run info yet)
         # accepted samples not yet fed: (t_s, sigma, tau) chunks, columns in _pending_points order
@@ -72,7 +79,6 @@ class FatigueAnalysis:
         self.messages = 0
         self.rejected = 0
         self.runs = 0
-        from flexrobot_fatigue.periodic import PeriodicEstimate
 
         # the published estimate: the last completed task cycle as the periodic steady state
         self.periodic = PeriodicEstimate(angles_deg=self.angles_deg, haigh=haigh, miner=miner)
@@ -85,8 +91,6 @@ class FatigueAnalysis:
         return self.point_materials is not None
 
     def material_for(self, point: str):
-        from flexrobot_fatigue.material import DEFAULT_MATERIAL
-
         name = self.material or (self.point_materials or {}).get(point) or DEFAULT_MATERIAL
         if name not in self.materials:
             raise UserError(f"unknown material {name!r} for point {point!r} "
@@ -94,8 +98,6 @@ class FatigueAnalysis:
         return self.materials[name]
 
     def _new_run(self, points) -> None:
-        from flexrobot_fatigue.accumulator import DamageAccumulator
-
         accs = {p: DamageAccumulator(self.material_for(p), angles_deg=self.angles_deg, haigh=self.haigh,
                                      miner=self.miner, name=p) for p in points}
         self.flush()
@@ -107,7 +109,7 @@ class FatigueAnalysis:
         self.periodic.reset()
 
     def start_run(self, run_id: str, points) -> None:
-        """A run description arrived (common.StressInput.take_run_info): analyse a new run of
+        """A run description arrived (stress_input.StressInput.take_run_info): analyse a new run of
         these points from scratch."""
         self._new_run(list(points))                   # (UserError before any change: unknown material)
         self.checker.set_points(points)
@@ -116,7 +118,7 @@ class FatigueAnalysis:
     def feed_message(self, data) -> int:
         """Check and feed one raw STRESS message; returns samples fed, ValueError if rejected
         (another run's id, a stamp not after the run's last sample, a malformed message)."""
-        msg = common.decode_stress(data)
+        msg = stress_input.decode_stress(data)
         batch = self.checker.check(msg, self.last_t_ns, self.run_id)
         if not self.accs:                         # (no run info came: the first message's points)
             self._new_run(batch.points)
@@ -130,8 +132,6 @@ class FatigueAnalysis:
         They wait until feed_block_samples are pending (an accumulator's cost per call is mostly
         fixed; any split gives the same result bit for bit) or a result is read; samples,
         messages and last_t_ns count them at once."""
-        from flexrobot_fatigue.accumulator import check_times
-
         t_s = np.asarray(t_ns, dtype=np.int64) * 1e-9       # as replay.read_stress_series computes it
         check_times(t_s, self._last_t_s)                     # what the accumulators would reject, now
         if points != self._pending_points:
@@ -196,8 +196,8 @@ class FatigueNode:
     def __init__(self, node, executor):
         self.node, self.executor = node, executor
         self.log = node.get_logger()
-        p = common.param
-        analysis = common.analysis_params(node)
+        p = ros_params.param
+        analysis = fatigue_params.analysis_params(node)
         self.rate_hz = float(p(node, "publish_rate_hz", 1.0,
                                "publish rate (wall, Hz) when there is new data; 0 = at task-cycle ends only"))
         self.warn = float(p(node, "warn_consumed", 0.5, "WARN when the consumed life reaches this fraction"))
@@ -206,7 +206,7 @@ class FatigueNode:
                                      "> 0: consumed life = design_life_s / lifetime_s instead of the damage"))
         self.replay_file = p(node, "replay_file", "", "read the stresses from this MCAP instead of the topic")
         # (replay_file only: hold the result until its consumers are matched, '<topic>=<count>')
-        self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
+        self.wait, self.wait_timeout_s, self.ack_timeout_s = ros_params.delivery_params(node)
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
         self.hardware_id = p(node, "hardware_id", "flexrobot", "DiagnosticStatus.hardware_id")
@@ -214,33 +214,27 @@ class FatigueNode:
                       "feed the accumulators in blocks of at least this many samples (1 = every message): "
                       "less overhead per sample, the same results (fed before every output)"))
         self.core = FatigueAnalysis(**analysis, feed_block_samples=block)
-        common.load_kernels(self.core.materials)
-        self.work = common.WorkCounter()
-        self.input = common.StressInput(self.core, self.log, self.work, self.run_info_timeout_s, self._fed)
+        fatigue_params.load_kernels(self.core.materials)
+        self.work = ros_node.WorkCounter()
+        self.input = stress_input.StressInput(self.core, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.cycle_ends: list[tuple[int, str]] = []
         self.dirty = False
         self.published = 0
 
-        from diagnostic_msgs.msg import DiagnosticArray
-        from std_msgs.msg import Header, String
-        from trajectory_msgs.msg import JointTrajectory
-
-        self.pub_fatigue = node.create_publisher(JointTrajectory, topics.FATIGUE, common.output_qos())
-        self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, common.output_qos())
+        self.pub_fatigue = node.create_publisher(JointTrajectory, topics.FATIGUE, ros_node.output_qos())
+        self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, ros_node.output_qos())
         if self.replay_file:
             self._replay()
         else:
-            node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, common.stream_qos(), raw=True)
-            node.create_subscription(Header, topics.TASK_CYCLE, self._on_cycle, common.stream_qos(), raw=True)
-            node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
+            node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, ros_node.stream_qos(), raw=True)
+            node.create_subscription(Header, topics.TASK_CYCLE, self._on_cycle, ros_node.stream_qos(), raw=True)
+            node.create_subscription(String, topics.RUN_INFO, self._on_run_info, ros_node.run_info_reader_qos())
             self.log.info(f"listening on {topics.STRESS}, {topics.TASK_CYCLE} and {topics.RUN_INFO}; publishing "
                           f"{topics.FATIGUE} and {topics.DIAGNOSTICS}")
-        self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
+        self.jobs = [ros_node.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
 
     # -- inputs --------------------------------------------------------------------------------
     def _replay(self) -> None:
-        from flexrobot_fatigue.replay import read_stress_series
-
         # the node has no allow_truncated: a cut recording is analysed by the CLI on request
         series = read_stress_series(self.replay_file, truncated_hint="analyse its intact messages with "
                                     "`flexrobot fatigue --allow-truncated FILE`")
@@ -305,7 +299,6 @@ class FatigueNode:
         """Publish the results of everything analysed so far; returns them ({} before any data)."""
         if not self.core.accs:
             return {}
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         results = self.core.estimate()
         history = self.core.results() if self.core.periodic.results else results
@@ -316,7 +309,7 @@ class FatigueNode:
         for p, r in results.items():
             # consumed: the steady-state lifetime against the design life, or the history's damage
             consumed = self.core.consumed(r if self.design_life_s > 0 else history[p], self.design_life_s)
-            level = common.level_for(consumed, self.warn, self.error)
+            level = fatigue_params.level_for(consumed, self.warn, self.error)
             life_h = r.lifetime_s / 3600.0
             st = DiagnosticStatus(level=bytes([level]), name=f"flexrobot/fatigue/{p}", hardware_id=self.hardware_id)
             st.message = (f"{['OK', 'WARN', 'ERROR'][level]}: consumed {consumed:.3g}, D = {r.damage:.4g} over "
@@ -351,16 +344,16 @@ def _serve(node, executor, stop) -> None:
     fat = FatigueNode(node, executor)
     outputs = {topics.FATIGUE: fat.pub_fatigue, topics.DIAGNOSTICS: fat.pub_diag}
     if fat.replay_file:                           # (a replay is complete once read: publish and exit)
-        common.wait_for_subscribers(node, executor, outputs, fat.wait, fat.wait_timeout_s, stop)
+        ros_node.wait_for_subscribers(node, executor, outputs, fat.wait, fat.wait_timeout_s, stop)
     else:
-        common.serve_until_stopped(node, executor, stop, fat.work, jobs=fat.jobs)
+        ros_node.serve_until_stopped(node, executor, stop, fat.work, jobs=fat.jobs)
     fat.input.closing = True
     fat.finish()
-    common.wait_acked(outputs, fat.ack_timeout_s if fat.replay_file else 2.0, stop=stop)
+    ros_node.wait_acked(outputs, fat.ack_timeout_s if fat.replay_file else 2.0, stop=stop)
 
 
 def main(args=None):
-    return common.run_node("fatigue_node", _serve, args)
+    return ros_node.run_node("fatigue_node", _serve, args)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ and restarts.
 
 It feeds every stress sample (topics.STRESS) into one DamageAccumulator per critical point on a
 service-time axis: runs are laid end to end (a run starts with a RUN_INFO start description, see
-common.StressInput; its first sample follows the previous run's last by one sample period), so
+stress_input.StressInput; its first sample follows the previous run's last by one sample period), so
 rainflow cycles that close across runs are counted as in one long history. The points of the
 service life come from the first run description (or the saved state), never from a stress
 message; messages naming other points, of another run id, or stamped at or before the run's
@@ -32,10 +32,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
-from flexrobot_common import cdr, topics
+from flexrobot_common import cdr, ros_node, ros_params, topics
 from flexrobot_common.errors import UserError
-from flexrobot_fatigue.nodes import common
+from flexrobot_common.paths import user_data_dir
+from flexrobot_fatigue import state_file
+from flexrobot_fatigue.accumulator import DamageAccumulator
+from flexrobot_fatigue.material import DEFAULT_MATERIAL
+from flexrobot_fatigue.nodes import fatigue_params, stress_input
 
 STATE_FORMAT = "flexrobot.lifetime_monitor"
 STATE_VERSION = 1
@@ -47,11 +54,11 @@ class ServiceLife:
     def __init__(self, *, material: str = "", angles_deg=None, haigh="fkm", miner="original",
                  materials_path: str | None = None, design_life_s: float = 0.0):
         self.material = material
-        self.angles_deg, self.materials = common.checked_analysis(material, angles_deg, haigh, miner, materials_path)
+        self.angles_deg, self.materials = fatigue_params.checked_analysis(material, angles_deg, haigh, miner, materials_path)
         self.haigh, self.miner = haigh, miner
         self.design_life_s = float(design_life_s)
         self.point_materials: dict[str, str] | None = None
-        self.checker = common.StressChecker(adopt_points=False)
+        self.checker = stress_input.StressChecker(adopt_points=False)
         self.accs: dict = {}
         self.run_id: str | None = None     # the current run's id (None: no run info yet)
         self.run_new = True                # the current run has no accepted sample yet
@@ -71,8 +78,6 @@ class ServiceLife:
         return self.point_materials is not None
 
     def _material(self, point: str):
-        from flexrobot_fatigue.material import DEFAULT_MATERIAL
-
         name = self.material or (self.point_materials or {}).get(point) or DEFAULT_MATERIAL
         if name not in self.materials:
             raise UserError(f"unknown material {name!r} for point {point!r}")
@@ -91,8 +96,6 @@ class ServiceLife:
         }
 
     def restore(self, state: dict) -> None:
-        from flexrobot_fatigue.accumulator import DamageAccumulator
-
         if state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
             raise UserError(f"state file is not a {STATE_FORMAT} version {STATE_VERSION} state")
         try:
@@ -113,11 +116,9 @@ class ServiceLife:
 
     # -- feeding -------------------------------------------------------------------------------
     def start_run(self, run_id: str, points) -> None:
-        """A run description arrived (common.StressInput.take_run_info): the next accepted sample
+        """A run description arrived (stress_input.StressInput.take_run_info): the next accepted sample
         starts a new run. The first one fixes the service life's points; a later one naming
         other points leaves them: that run's messages are then rejected."""
-        from flexrobot_fatigue.accumulator import DamageAccumulator
-
         if not self.accs:
             self.accs = {p: DamageAccumulator(self._material(p), angles_deg=self.angles_deg, haigh=self.haigh,
                                               miner=self.miner, name=p) for p in points}
@@ -127,7 +128,7 @@ class ServiceLife:
 
     def feed_message(self, data) -> int:
         """Check and feed one raw STRESS message (ValueError when rejected, state untouched)."""
-        msg = common.decode_stress(data)
+        msg = stress_input.decode_stress(data)
         new_run = self.run_new
         batch = self.checker.check(msg, None if new_run else self.run_last_ns, self.run_id)
         t_run_s = batch.t_ns * 1e-9
@@ -183,20 +184,16 @@ class ServiceLife:
 
 class MonitorNode:
     def __init__(self, node):
-        from flexrobot_fatigue import state_file
-
         self.node = node
         self.log = node.get_logger()
-        p = common.param
+        p = ros_params.param
         path = p(node, "state_file", "", "where the service-life state is persisted "
                                            "('' = lifetime_state.json in the user data directory)")
         if not path:
-            from flexrobot_common.paths import user_data_dir
-
             path = str(user_data_dir() / "lifetime_state.json")
         self.path = str(Path(path).absolute())
         design = float(p(node, "design_life_s", 20000 * 3600.0, "design service life, s (0 = none)"))
-        analysis = common.analysis_params(node)
+        analysis = fatigue_params.analysis_params(node)
         self.warn = float(p(node, "warn_consumed", 0.8, "WARN when the consumed life fraction reaches this"))
         self.error = float(p(node, "error_consumed", 1.0, "ERROR when the consumed life fraction reaches this"))
         self.rate_hz = float(p(node, "publish_rate_hz", 1.0, "republish rate (wall, Hz)"))
@@ -205,7 +202,7 @@ class MonitorNode:
         self.run_info_timeout_s = float(p(node, "run_info_timeout_s", 5.0,
                                           "wait this long (wall s) for the point materials, then use the default"))
         self.life = ServiceLife(**analysis, design_life_s=design)
-        common.load_kernels(self.life.materials)
+        fatigue_params.load_kernels(self.life.materials)
         self._save = state_file.save_state
         saved = state_file.load_state(self.path)
         state_file.check_writable(self.path)
@@ -214,20 +211,16 @@ class MonitorNode:
             self.log.info(f"resumed from {self.path}: {self.life.runs} run(s), {self.life.samples} samples")
         else:
             self.log.info(f"new service life, state file {self.path}")
-        self.work = common.WorkCounter()
-        self.input = common.StressInput(self.life, self.log, self.work, self.run_info_timeout_s, self._fed)
+        self.work = ros_node.WorkCounter()
+        self.input = stress_input.StressInput(self.life, self.log, self.work, self.run_info_timeout_s, self._fed)
         self.dirty = False
         self.saves = 0
 
-        from diagnostic_msgs.msg import DiagnosticArray
-        from std_msgs.msg import String
-        from trajectory_msgs.msg import JointTrajectory
-
-        self.pub_life = node.create_publisher(JointTrajectory, topics.LIFETIME, common.output_qos())
-        self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, common.output_qos())
-        node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, common.stream_qos(), raw=True)
-        node.create_subscription(String, topics.RUN_INFO, self._on_run_info, common.run_info_reader_qos())
-        self.jobs = [common.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
+        self.pub_life = node.create_publisher(JointTrajectory, topics.LIFETIME, ros_node.output_qos())
+        self.pub_diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, ros_node.output_qos())
+        node.create_subscription(JointTrajectory, topics.STRESS, self.input.on_stress, ros_node.stream_qos(), raw=True)
+        node.create_subscription(String, topics.RUN_INFO, self._on_run_info, ros_node.run_info_reader_qos())
+        self.jobs = [ros_node.Every(1.0 / self.rate_hz if self.rate_hz > 0 else 1.0, self._on_timer)]
         self.log.info(f"listening on {topics.STRESS} and {topics.RUN_INFO}; publishing {topics.LIFETIME} "
                       f"and {topics.DIAGNOSTICS}")
 
@@ -263,8 +256,6 @@ class MonitorNode:
             self.dirty = False
 
     def publish(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
         if not self.life.accs:
             return
         st = self.life.status()
@@ -272,7 +263,7 @@ class MonitorNode:
         self.pub_life.publish(self.life.lifetime_bytes(st, stamp))
         arr = DiagnosticArray()
         arr.header.stamp.sec, arr.header.stamp.nanosec = cdr.split_ns(stamp)
-        level = common.level_for(st["consumed_fraction"], self.warn, self.error)
+        level = fatigue_params.level_for(st["consumed_fraction"], self.warn, self.error)
         status = DiagnosticStatus(level=bytes([level]), name="flexrobot/lifetime", hardware_id=self.hardware_id)
         status.message = (f"{['OK', 'WARN', 'ERROR'][level]}: consumed {st['consumed_fraction']:.3g} of the life, "
                           f"remaining {st['remaining_life_s'] / 3600:.4g} h after {st['service_time_s'] / 3600:.4g} h")
@@ -284,11 +275,11 @@ class MonitorNode:
 
 def _serve(node, executor, stop) -> None:
     mon = MonitorNode(node)
-    common.serve_until_stopped(node, executor, stop, mon.work, jobs=mon.jobs, each=lambda: mon.update(executor))
+    ros_node.serve_until_stopped(node, executor, stop, mon.work, jobs=mon.jobs, each=lambda: mon.update(executor))
     mon.input.closing = True
     mon.persist()
     mon.publish()
-    common.wait_acked({topics.LIFETIME: mon.pub_life, topics.DIAGNOSTICS: mon.pub_diag})
+    ros_node.wait_acked({topics.LIFETIME: mon.pub_life, topics.DIAGNOSTICS: mon.pub_diag})
     st = mon.life.status()
     node.get_logger().info(f"stopped: received {mon.input.received} stress messages ({mon.life.rejected} "
                            f"rejected in this service life) and {mon.input.run_infos} run descriptions; "
@@ -297,7 +288,7 @@ def _serve(node, executor, stop) -> None:
 
 
 def main(args=None):
-    return common.run_node("lifetime_monitor", _serve, args)
+    return ros_node.run_node("lifetime_monitor", _serve, args)
 
 
 if __name__ == "__main__":

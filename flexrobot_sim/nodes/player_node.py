@@ -20,18 +20,18 @@ import sys
 import time
 
 import yaml
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 
-from flexrobot_common import cdr, topics
+from flexrobot_common import cdr, ros_node, ros_params, topics
 from flexrobot_common.errors import UserError
-from flexrobot_fatigue.nodes import common
-from flexrobot_sim.nodes.recorder_node import message_class
+from flexrobot_common.mcap_reader import read_mcap
+from flexrobot_common.ros_messages import message_class
 
 
 def recorded_qos(offered_yaml: str):
     """Publisher QoS for a recorded topic: keep all, reliability/durability as recorded."""
-    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-
-    qos = common.stream_qos()
+    qos = ros_node.stream_qos()
     try:
         profiles = yaml.safe_load(offered_yaml or "") or []
     except yaml.YAMLError:
@@ -48,13 +48,13 @@ class PlayerNode:
     def __init__(self, node, executor, stop):
         self.node, self.executor, self.stop = node, executor, stop
         self.log = node.get_logger()
-        p = common.param
+        p = ros_params.param
         self.path = p(node, "bag", "", "MCAP file to play")
         self.rate = float(p(node, "rate", 1.0, "playback speed (sim s per wall s); 0 = as fast as subscribers keep up"))
-        self.only = common.string_array_param(node, "topics", [], "topics to play (default: all)")
+        self.only = ros_params.string_array_param(node, "topics", [], "topics to play (default: all)")
         self.clock = bool(p(node, "clock", True, "publish /clock (synthesised from log times if not recorded)"))
         self.clock_period_s = float(p(node, "clock_period_s", 0.01, "synthesised /clock period, sim s"))
-        self.wait, self.wait_timeout_s, self.ack_timeout_s = common.delivery_params(node)
+        self.wait, self.wait_timeout_s, self.ack_timeout_s = ros_params.delivery_params(node)
         self.wait_for_consumers = bool(p(node, "wait_for_consumers", True,
                                          "without wait_for_subscribers: start once the stress and run-info "
                                          "topics have subscribers (and the graph's subscriptions are matched)"))
@@ -69,8 +69,6 @@ class PlayerNode:
         self.pubs: dict = {}            # topic -> publisher, made by run()
 
     def run(self) -> None:
-        from flexrobot_common.mcap_reader import read_mcap
-
         records = read_mcap(self.path, self.only or None, allow_truncated=self.allow_truncated,
                             hint="pass -p allow_truncated:=true to play the intact part")
         if records.truncated:
@@ -94,14 +92,12 @@ class PlayerNode:
             by_channel[cid] = pubs[ch.topic]
         synth_clock = self.clock and topics.CLOCK not in pubs
         if synth_clock:
-            from rosgraph_msgs.msg import Clock
-
-            pubs[topics.CLOCK] = self.node.create_publisher(Clock, topics.CLOCK, common.stream_qos())
+            pubs[topics.CLOCK] = self.node.create_publisher(Clock, topics.CLOCK, ros_node.stream_qos())
         if not self.clock and topics.CLOCK in pubs:
             by_channel = {c: p for c, p in by_channel.items() if p is not pubs[topics.CLOCK]}
         self.pubs = pubs
         if self.wait:
-            common.wait_for_subscribers(self.node, self.executor, pubs, self.wait, self.wait_timeout_s, self.stop)
+            ros_node.wait_for_subscribers(self.node, self.executor, pubs, self.wait, self.wait_timeout_s, self.stop)
         elif self.wait_for_consumers:
             self._wait_for_consumers()
         topic_of = {id(p): t for t, p in pubs.items()}
@@ -177,11 +173,11 @@ class PlayerNode:
 def _serve(node, executor, stop) -> None:
     player = PlayerNode(node, executor, stop)
     player.run()
-    common.wait_acked(player.pubs, player.ack_timeout_s, log=player.log, stop=stop)
+    ros_node.wait_acked(player.pubs, player.ack_timeout_s, log=player.log, stop=stop)
 
 
 def main(args=None):
-    return common.run_node("player_node", _serve, args)
+    return ros_node.run_node("player_node", _serve, args)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""recorder_node: records topics into a rosbag2-compatible MCAP file (bag.Ros2McapWriter).
+"""recorder_node: records topics into a rosbag2-compatible MCAP file (mcap_writer.Ros2McapWriter).
 
 Raw subscriptions (the exact CDR bytes as received), reliable + keep-all QoS so nothing is
 dropped at the sim node's rates (a slow recorder throttles the publisher instead), RUN_INFO
@@ -23,28 +23,26 @@ far as the disk takes it.
 
 import errno
 import functools
-import importlib
 import json
 import sys
 import time
 from pathlib import Path
 
-from flexrobot_common import cdr, topics
+from rclpy.event_handler import SubscriptionEventCallbacks
+
+from flexrobot_common import cdr, mcap_writer, ros_node, ros_params, run_info, topics
 from flexrobot_common.errors import UserError
-from flexrobot_fatigue.nodes import common
-from flexrobot_sim import bag as bagmod
+from flexrobot_common.paths import default_recording
+from flexrobot_common.ros_messages import message_class
 from flexrobot_sim import streams
 
 
-def message_class(type_name: str):
-    """The rclpy message class of 'pkg/msg/Type'."""
-    pkg, ns, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
-
-
 def is_stamped(type_name: str) -> bool:
-    """True when the type's first field is a std_msgs/Header or builtin_interfaces/Time."""
-    for line in bagmod.message_definition(type_name).splitlines():
+    """True when the type's first field is a std_msgs/Header or builtin_interfaces/Time, or the type
+    is the arm markers' MarkerArray (stamped by its first marker: cdr.marker_array_stamp_ns)."""
+    if type_name == topics.SIM_TOPICS[topics.ARM_MARKERS]:
+        return True
+    for line in mcap_writer.message_definition(type_name).splitlines():
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
@@ -116,14 +114,6 @@ class RecordingFailed(Exception):
     """The MCAP file could not be written (disk full, I/O error): an environment failure (exit 1)."""
 
 
-def default_output() -> Path:
-    """Where a recording goes when no output is given: the per-user data directory
-    (paths.user_data_dir, $FLEXROBOT_DATA_DIR), never the current directory."""
-    from flexrobot_common.paths import user_data_dir
-
-    return user_data_dir() / time.strftime("flexrobot_%Y%m%d_%H%M%S.mcap")
-
-
 def write_failure_text(path, exc: OSError) -> str:
     """'cannot write <path>: <errno text> (<ERRNO>)' for a failed write."""
     code = f" ({errno.errorcode[exc.errno]})" if exc.errno in errno.errorcode else ""
@@ -136,23 +126,23 @@ class RecorderNode:
         self.executor = executor
         self.stop = stop
         self.log = node.get_logger()
-        output = common.param(node, "output", "", "MCAP file to write ('' = the user data directory, "
+        output = ros_params.param(node, "output", "", "MCAP file to write ('' = the user data directory, "
                                                   "flexrobot_<date>_<time>.mcap)")
         default_topics = list(streams.published_topics())
-        self.topic_names = common.string_array_param(
+        self.topic_names = ros_params.string_array_param(
             node, "topics", default_topics, "topics to record (default: everything sim_node publishes)")
-        # (limits of chunk_size, flush_interval_s: common.PARAM_LIMITS)
-        self.log_time_mode = common.param(node, "log_time", "sim", "MCAP log time: sim (message stamp) or receive")
+        # (limits of chunk_size, flush_interval_s: ros_params.PARAM_LIMITS)
+        self.log_time_mode = ros_params.param(node, "log_time", "sim", "MCAP log time: sim (message stamp) or receive")
         if self.log_time_mode not in ("sim", "receive"):
             raise UserError(f"recorder parameter log_time must be 'sim' or 'receive', got {self.log_time_mode!r}")
-        chunk = common.param(node, "chunk_size", 1 << 20, "MCAP chunk size, bytes")
-        compression = common.param(node, "compression", "zstd", "chunk compression: zstd, lz4, none")
-        flush_s = common.param(node, "flush_interval_s", 1.0,
+        chunk = ros_params.param(node, "chunk_size", 1 << 20, "MCAP chunk size, bytes")
+        compression = ros_params.param(node, "compression", "zstd", "chunk compression: zstd, lz4, none")
+        flush_s = ros_params.param(node, "flush_interval_s", 1.0,
                                "close a chunk at least this often (wall s): bounds what a hard kill loses",
                                note="0 = only when a chunk is full")
         # (after every check: a refused parameter leaves no data directory behind)
-        self.output = str(Path(output).absolute() if output else default_output())
-        self.bag = bagmod.Ros2McapWriter(self.output, chunk_size=chunk, compression=compression)
+        self.output = str(Path(output).absolute() if output else default_recording())
+        self.bag = mcap_writer.Ros2McapWriter(self.output, chunk_size=chunk, compression=compression)
         self.failure: OSError | None = None      # the first failed write: recording ends there
         self.known_types = streams.published_topics()
         self.stats: dict[str, TopicStats] = {}
@@ -161,12 +151,12 @@ class RecorderNode:
         self._registered: set[str] = set()
         self.run_info: dict | None = None
         self.sim_now_ns = 0
-        self.work = common.WorkCounter()
+        self.work = ros_node.WorkCounter()
         self._pending_topics = [t for t in self.topic_names]
         self._subscribe_known()
-        self.jobs = [common.Every(0.5, self._discover)]
+        self.jobs = [ros_node.Every(0.5, self._discover)]
         if flush_s > 0:
-            self.jobs.append(common.Every(flush_s, self._flush))
+            self.jobs.append(ros_node.Every(flush_s, self._flush))
         self.log.info(f"recording {len(self.topic_names)} topics to {self.output}")
 
     # -- subscriptions ------------------------------------------------------------------------
@@ -186,11 +176,9 @@ class RecorderNode:
                 self._subscribe(topic, types[0])
 
     def _subscribe(self, topic: str, type_name: str) -> None:
-        from rclpy.event_handler import SubscriptionEventCallbacks
-
         self._pending_topics.remove(topic)
         self.stats[topic] = TopicStats(type_name, samples=topic == topics.STRESS)
-        qos = common.run_info_reader_qos() if topic == topics.RUN_INFO else common.stream_qos()
+        qos = ros_node.run_info_reader_qos() if topic == topics.RUN_INFO else ros_node.stream_qos()
         callback = functools.partial(self._on_message, topic)
         events = SubscriptionEventCallbacks(message_lost=functools.partial(self._on_lost, topic))
         try:
@@ -240,7 +228,8 @@ class RecorderNode:
         stamp = None
         if st.stamped:
             try:
-                stamp = cdr.leading_stamp_ns(data)
+                stamp = (cdr.marker_array_stamp_ns(data) if st.type_name == topics.SIM_TOPICS[topics.ARM_MARKERS]
+                         else cdr.leading_stamp_ns(data))
                 self.sim_now_ns = max(self.sim_now_ns, stamp)
             except ValueError:
                 stamp = None
@@ -262,7 +251,7 @@ class RecorderNode:
             self.log.warning(f"{topic}: {warning}")
         if topic == topics.RUN_INFO:
             try:
-                self.run_info = common.parse_run_info(cdr.decode_string(data))
+                self.run_info = run_info.parse_run_info(cdr.decode_string(data))
             except ValueError as exc:
                 self.log.warning(f"ignoring run info: {exc}")
 
@@ -313,7 +302,7 @@ def _serve(node, executor, stop) -> None:
             node.get_logger().info(f"{stop.signal_name or 'stop'}: draining and closing")
 
     try:
-        common.serve_until_stopped(node, executor, stop, rec.work, jobs=rec.jobs, on_stop=on_stop)
+        ros_node.serve_until_stopped(node, executor, stop, rec.work, jobs=rec.jobs, on_stop=on_stop)
         rec.closing = True
     finally:
         rec.close()            # also after an error or a second Ctrl-C: the file stays valid
@@ -321,7 +310,7 @@ def _serve(node, executor, stop) -> None:
 
 def main(args=None):
     # RecordingFailed: the disk refused a write (exit 1, an environment failure, not a user mistake)
-    return common.run_node("recorder_node", _serve, args, failures=(RecordingFailed,),
+    return ros_node.run_node("recorder_node", _serve, args, failures=(RecordingFailed,),
                            failure_prefix="recording failed")
 
 

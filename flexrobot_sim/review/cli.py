@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+from pathlib import Path
+
+from flexrobot_common.errors import UserError
+from flexrobot_common.output_file import check_output, refuse_inputs
+from flexrobot_common.user_file import checked_regular_file
+from flexrobot_fatigue.cutting_plane import parse_angles
+from flexrobot_fatigue.haigh import haigh_code
+from flexrobot_fatigue.material import get_material
+from flexrobot_fatigue.woehler import miner_code
+
 
 def _positive(text: str) -> float:
-    import argparse
-
     try:
         v = float(text)
     except ValueError:
@@ -59,14 +69,9 @@ def register(subparsers) -> None:
 def _checked_outputs(args, src):
     """-o (and --screenshot) once fit to write: no input replaced, directory there, regular file.
     The input must be a study directory or a regular file (never a device or FIFO)."""
-    from pathlib import Path
-
-    from flexrobot_common.output_file import check_output, refuse_inputs
-    from flexrobot_common.user_file import checked_regular_file
-
     if src.exists() and not src.is_dir():
         checked_regular_file(src, "input", max_bytes=1 << 40)   # runs may be large; devices never
-    inputs = [src / "results.csv", src / "study.sqlite"] if src.is_dir() else [src]
+    inputs = [src / "results.csv", src / "trials.csv", src / "study.sqlite"] if src.is_dir() else [src]
     out = args.output
     if out is not None:
         out = check_output(out, "-o", inputs=inputs, suffix=".rrd")
@@ -76,15 +81,7 @@ def _checked_outputs(args, src):
 
 
 def run(args) -> int:
-    import contextlib
-    from pathlib import Path
-
-    from flexrobot_common.errors import UserError
-    from flexrobot_fatigue.cutting_plane import parse_angles
-    from flexrobot_fatigue.haigh import haigh_code
-    from flexrobot_fatigue.material import get_material
-    from flexrobot_fatigue.woehler import miner_code
-
+    # why: review loads matplotlib and rerun; this module must stay light
     from .review import ReviewOptions, describe, is_study_dir, review
 
     if args.haigh is not None:
@@ -100,6 +97,7 @@ def run(args) -> int:
                             figures_dir=Path(args.figures) if args.figures else None)
     src = Path(args.input)
     if args.connect is not None:
+        # why: sinks loads rerun; this module must stay light
         from .sinks import check_viewer, grpc_url
 
         check_viewer(grpc_url(args.connect))    # refused or silent: one line now, not a hang later
@@ -125,7 +123,7 @@ def run(args) -> int:
     for f in result.figures:
         print(f"figure: {f}")
     if args.screenshot is not None:
-        from .shot import screenshot
+        from .shot import screenshot  # why: shot loads rerun; this module must stay light
 
         t = args.screenshot_time
         if t is None:

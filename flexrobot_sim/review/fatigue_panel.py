@@ -16,13 +16,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import matplotlib
 import numpy as np
 import rerun as rr
 
 from flexrobot_common.topics import split_stress_channels
+from flexrobot_fatigue.accumulator import analyse_point
 from flexrobot_fatigue.cutting_plane import shear_on_planes, tresca
 from flexrobot_fatigue.haigh import endurance_amplitude, fkm_region_boundaries
-from flexrobot_fatigue.lifetime import PointLifetime, analyse_point
+from flexrobot_fatigue.lifetime import PointLifetime
 from flexrobot_fatigue.material import DEFAULT_MATERIAL, Material, get_material
 from flexrobot_fatigue.periodic import analyse_period, cycle_windows
 from flexrobot_fatigue.rainflow import Cycles, RainflowMatrix, extract_cycles, rainflow_matrix
@@ -162,8 +164,6 @@ def log_fatigue(rec: rr.RecordingStream, fat: RunFatigue, root: str = "fatigue")
 
 def log_rainflow(rec: rr.RecordingStream, m: RainflowMatrix, path: str, *, title: str = "") -> None:
     """The binned rainflow matrix as coloured cells (log count) on tau_m x tau_a axes [MPa]."""
-    import matplotlib
-
     me, ae = m.mean_edges * MPA, m.amplitude_edges * MPA
     ax = Axes2D((float(me[0]), float(me[-1])), (float(ae[0]), float(ae[-1])))
     ax.log(rec, path, x_label="tau_m [MPa]", y_label="tau_a [MPa]", title=title)

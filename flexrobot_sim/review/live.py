@@ -24,6 +24,13 @@ import math
 from collections import deque
 from pathlib import Path
 
+import numpy as np
+
+from flexrobot_sim.dynamics.model import build_model
+from flexrobot_sim.study.pareto import pareto_mask
+
+from .reader import run_from_result
+
 # rerun, numpy and the review modules are imported where used: the subcommands' register() imports
 # this module for add_rerun_argument, and `flexrobot --help` must stay quick.
 
@@ -38,7 +45,7 @@ def add_rerun_argument(parser) -> None:
 
 
 def _target_url(target: str) -> str:
-    from . import sinks
+    from . import sinks  # why: sinks loads rerun; this module must stay light
 
     if target == SPAWN:
         return sinks.spawn_viewer()
@@ -57,9 +64,9 @@ class LiveLogger:
 
     def __init__(self, target: str = SPAWN, *, name: str = "simulation", robot=None, save=None,
                  exaggeration: float | None = None, frame_rate_hz: float = 25.0, trail_s: float = 3.0):
-        import rerun as rr
+        import rerun as rr  # why: rerun (the viewer SDK, ~1 s) loads only when a review runs
 
-        from . import sinks
+        from . import sinks  # why: sinks loads rerun; this module must stay light
         from .blueprint import RUN_APP, run_blueprint
 
         self.rec = sinks.new_recording(RUN_APP, name)
@@ -68,8 +75,6 @@ class LiveLogger:
         self.rec.log("robot", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.model = None
         if robot is not None:
-            from flexrobot_sim.dynamics.model import build_model
-
             self.model = build_model(robot)
         self.exaggeration = exaggeration
         self.frame_rate_hz = float(frame_rate_hz)
@@ -82,9 +87,7 @@ class LiveLogger:
 
     def log(self, chunk) -> None:
         """Log one chunk (a SimResult of consecutive samples)."""
-        import numpy as np
-
-        from .reader import run_from_result
+        # why: run_view loads matplotlib and rerun; this module must stay light
         from .run_view import RunSummary, log_time_series
         from .shape3d import deformed_frames, ee_positions, frame_indices, log_ee, log_frames, robot_model
 
@@ -124,7 +127,7 @@ class LiveLogger:
             self._overview()
 
     def _overview(self) -> None:
-        import rerun as rr
+        import rerun as rr  # why: rerun (the viewer SDK, ~1 s) loads only when a review runs
 
         lines = [f"# Live simulation: t = {self.t_s:.2f} s", "",
                  f"- {self.chunks} chunks, {self.samples} samples streamed"]
@@ -136,7 +139,7 @@ class LiveLogger:
         self.rec.log("overview", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
 
     def close(self) -> None:
-        from . import sinks
+        from . import sinks  # why: sinks loads rerun; this module must stay light
 
         self._overview()
         sinks.finish(self.rec)
@@ -158,7 +161,7 @@ class LiveStudyLogger:
     lifetimes appear with every fatigue row; close(out_dir) logs the final overview."""
 
     def __init__(self, target: str = SPAWN, *, m0_kg: float | None = None, name: str = "study", save=None):
-        from . import sinks
+        from . import sinks  # why: sinks loads rerun; this module must stay light
         from .blueprint import STUDY_APP, study_blueprint
 
         self.rec = sinks.new_recording(STUDY_APP, name)
@@ -187,11 +190,9 @@ class LiveStudyLogger:
         self._log()
 
     def _log(self) -> None:
-        import numpy as np
-        import rerun as rr
+        import rerun as rr  # why: rerun (the viewer SDK, ~1 s) loads only when a review runs
 
-        from flexrobot_sim.study.pareto import pareto_mask
-
+        # why: plot2d loads matplotlib and rerun; this module must stay light
         from .plot2d import Axes2D, padded_range
         from .study_view import COLORS
 
@@ -226,9 +227,10 @@ class LiveStudyLogger:
 
     def close(self, out_dir=None) -> None:
         """Log the final overview from the study directory (when given and complete), then close."""
-        from . import sinks
+        from . import sinks  # why: sinks loads rerun; this module must stay light
 
         if out_dir is not None and (Path(out_dir) / "results.csv").is_file():
+            # why: study_view loads matplotlib and rerun; this module must stay light
             from .study_view import log_study, read_study
 
             log_study(self.rec, read_study(out_dir))

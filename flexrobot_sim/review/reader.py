@@ -9,13 +9,19 @@ The metadata records ``topics.META_RUN`` (robot YAML, t_task_s, mass_kg, J_osc_m
 from __future__ import annotations
 
 import struct
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap_ros2.decoder import DecoderFactory
 
 from flexrobot_common import cdr, topics
 from flexrobot_common.errors import UserError
+from flexrobot_common.mcap_reader import read_mcap
+from flexrobot_fatigue.material import DEFAULT_MATERIAL
+from flexrobot_sim import streams as sim_streams
 
 #: The batched JointTrajectory streams the review shows, in the order it reads them.
 RUN_STREAMS = (
@@ -102,13 +108,9 @@ class _Generic:
     batches, padding from other serialisers), turned into the same cdr.Trajectory."""
 
     def __init__(self):
-        from mcap_ros2.decoder import DecoderFactory
-
         self.factory = DecoderFactory()
 
     def trajectory(self, topic, data, schema):
-        from mcap.exceptions import McapError
-
         try:
             fn = self.factory.decoder_for("cdr", schema)
             msg = fn(data)
@@ -148,8 +150,6 @@ def read_run(path, *, allow_truncated: bool = True) -> RunData:
     where the point materials came from (the run description on topics.RUN_INFO when the
     metadata records, written at the close, are missing); else it is a UserError naming the file.
     """
-    from flexrobot_common.mcap_reader import read_mcap
-
     path = Path(path)
     if not path.is_file():
         raise UserError(f"run file {str(path)!r} does not exist")
@@ -175,10 +175,6 @@ def read_run(path, *, allow_truncated: bool = True) -> RunData:
 
 def _warn_truncated(path, streams, source: str) -> None:
     """One stderr line: how much of a truncated file is shown, and where its materials came from."""
-    import sys
-
-    from flexrobot_fatigue.material import DEFAULT_MATERIAL
-
     stress = streams.get(topics.STRESS)
     shown = f"{stress.t_s.size} stress samples ({stress.t_s[-1] - stress.t_s[0]:.3f} s)" if stress is not None \
         and stress.t_s.size else f"{max(s.t_s.size for s in streams.values())} samples"
@@ -192,8 +188,6 @@ def _warn_truncated(path, streams, source: str) -> None:
 def run_from_result(result, name: str = "simulation") -> RunData:
     """The RunData of a SimResult (or one stream() chunk) without going through an MCAP: the same
     topics, channel names and arrays as write_run_mcap writes (flexrobot_sim.streams)."""
-    from flexrobot_sim import streams as sim_streams
-
     rows = sim_streams.sample_rows(result)
     names = {"joint_names": list(result.joint_names), "elastic_names": list(result.elastic_names),
              "section_load_names": list(result.section_load_names),

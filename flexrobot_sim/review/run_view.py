@@ -7,6 +7,8 @@ Entity tree (timeline ``sim_time``, a duration in s of simulation time):
 - ``series/torque_nm/<joint>``   motor and gear torque [N m]
 - ``series/elastic_bending/<link>``, ``series/elastic_torsion/<link>``   Ritz coordinates q_e
 - ``series/ee_error_mm``   end-effector position error x, y, z, |.| [mm]
+- ``series/ee_error_mm/residual_windows``  the dwells J_residual and t_settle look at: a pulse as
+                           high as the largest |error| inside them, 0 outside (criteria.py)
 - ``series/sigma_mpa/<point>``, ``series/tau_mpa/<point>``   stresses at the critical points [MPa]
 - ``events/task_cycle``    a text event at the end of each task cycle
 - ``fatigue/**``           static fatigue panel (fatigue_panel.py)
@@ -15,6 +17,7 @@ Entity tree (timeline ``sim_time``, a duration in s of simulation time):
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -23,8 +26,11 @@ import rerun as rr
 
 from flexrobot_common import topics
 
+from ..criteria import CRITERIA
 from .blueprint import TIMELINE
+from .fatigue_panel import RunFatigue, analyse_run, log_fatigue
 from .reader import RunData, Stream
+from .shape3d import log_robot
 
 MM, MPA = 1e3, 1e-6
 SERIES_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
@@ -101,13 +107,30 @@ def _elastic(rec, s: Stream, summary: RunSummary) -> None:
                     [f"{link}.{s.names[i].rpartition('.')[2]}" for i in idx], summary)
 
 
-def _end_effector(rec, s: Stream, summary: RunSummary) -> None:
+def run_criteria(run: RunData) -> dict:
+    """The run's criteria record (META_RUN "criteria", criteria.Criteria.to_dict()), {} if absent."""
+    try:
+        crit = json.loads(run.meta_run.get("criteria", "{}"))
+    except (TypeError, ValueError):
+        return {}
+    return crit if isinstance(crit, dict) else {}
+
+
+def _end_effector(rec, s: Stream, summary: RunSummary, windows=()) -> None:
     wanted = [c for c in ("error.x", "error.y", "error.z", "error.norm") if c in s.names]
     if "error.norm" in s.names and s.t_s.size:
         summary.t_peak_error_s = float(s.t_s[int(np.argmax(s.channel("error.norm")))])
     if wanted:
         send_series(rec, "series/ee_error_mm", s.t_s, np.column_stack([s.channel(c) * MM for c in wanted]),
                     [c.split(".")[1] for c in wanted], summary)
+    if windows and "error.norm" in s.names and s.t_s.size:
+        # the residual-vibration windows as a pulse on the same plot, as high as the error inside them
+        inside = np.zeros(s.t_s.size, dtype=bool)
+        for lo, hi in windows:
+            inside |= (s.t_s >= lo - 1e-9) & (s.t_s <= hi + 1e-9)
+        top = float(s.channel("error.norm")[inside].max(initial=0.0)) * MM
+        send_series(rec, "series/ee_error_mm/residual_windows", s.t_s, np.where(inside, top, 0.0),
+                    ["residual-vibration window (dwell after a move)"], summary, [(120, 120, 120)])
 
 
 def _stress(rec, s: Stream, summary: RunSummary) -> None:
@@ -124,7 +147,7 @@ def log_time_series(rec: rr.RecordingStream, run: RunData, summary: RunSummary) 
     if (s := run.stream(topics.ELASTIC)) is not None:
         _elastic(rec, s, summary)
     if (s := run.stream(topics.END_EFFECTOR)) is not None:
-        _end_effector(rec, s, summary)
+        _end_effector(rec, s, summary, run_criteria(run).get("dwell_windows_s") or ())
     if (s := run.stream(topics.STRESS)) is not None:
         _stress(rec, s, summary)
     if run.cycle_end_s.size:
@@ -141,7 +164,6 @@ def run_fatigue(run: RunData, *, haigh: str = "fkm", miner: str = "original", an
     stress = run.stream(topics.STRESS)
     if stress is None or stress.t_s.size < 2:
         return None
-    from .fatigue_panel import analyse_run
 
     return analyse_run(stress.t_s, stress.names, stress.positions, run.meta_points, haigh=haigh,
                        miner=miner, angles_deg=angles_deg, material=material, cycle_end_s=run.cycle_end_s)
@@ -154,9 +176,6 @@ def log_run(rec: rr.RecordingStream, run: RunData, *, exaggeration: float | None
 
     fatigue: True (analyse here), False (no panel, `no_fatigue_reason` says why) or a RunFatigue
     computed beforehand with run_fatigue (e.g. to choose the blueprint)."""
-    from .fatigue_panel import RunFatigue, log_fatigue
-    from .shape3d import log_robot
-
     summary = RunSummary()
     log_time_series(rec, run, summary)
     log_robot(rec, run, summary, exaggeration=exaggeration, frame_rate_hz=frame_rate_hz)
@@ -183,6 +202,17 @@ def log_overview(rec: rr.RecordingStream, run: RunData, summary: RunSummary) -> 
         lines.append(f"- moved mass m(p): {float(m['mass_kg']):.4g} kg")
     if "J_osc_m" in m:
         lines.append(f"- J_osc = max |EE error|: {float(m['J_osc_m']) * MM:.4g} mm")
+    crit = run_criteria(run)
+    for name, c in CRITERIA.items():
+        if isinstance(crit.get(name), int | float):
+            extra = ""
+            if name == "t_settle":
+                extra = f" (band {crit.get('settle_tol_m', 0.0) * MM:g} mm" + (
+                    ", not settled within a dwell: a lower bound)" if crit.get("t_settle_bound") else ")")
+            lines.append(f"- {name}: {crit[name] * c.display_factor:.4g} {c.display_unit}{extra}")
+    if crit.get("dwell_windows_s"):
+        lines.append(f"- residual-vibration windows (dwells after a move, grey on the error plot): "
+                     f"{len(crit['dwell_windows_s'])}")
     lines.append(f"- task duration t_task: {run.t_task_s:.4g} s, {run.cycle_end_s.size} task cycle(s), "
                  f"{summary.n_samples} samples")
     if summary.lifetime_s is not None:

@@ -18,8 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import rerun as rr
+import yaml
 
 from flexrobot_common import topics
+from flexrobot_sim.dynamics.kinematics import centre_line
+from flexrobot_sim.dynamics.model import build_model
+from flexrobot_sim.robot import parse_robot
 
 from .blueprint import TIMELINE
 from .reader import RunData
@@ -159,11 +163,6 @@ def robot_model(run: RunData):
     if not text.strip():
         return "the run carries no robot description (metadata robot_yaml)"
     try:
-        import yaml
-
-        from flexrobot_sim.dynamics.model import build_model
-        from flexrobot_sim.robot import parse_robot
-
         robot = parse_robot(yaml.safe_load(text))
         return robot, build_model(robot)
     except Exception as exc:  # noqa: BLE001 - any failure only costs the 3D robot, never the review
@@ -181,8 +180,6 @@ def _columns(stream, names, t):
 
 def _pose(q_A, q_e, D):
     """Link point lists, housings, EE and rigid connectors at (q_A, q_e) (kinematics.centre_line)."""
-    from flexrobot_sim.dynamics.kinematics import centre_line
-
     cl = centre_line(np.concatenate([q_A, q_A, q_e]), D)
     return cl.links, cl.housings, cl.ee_m, cl.segments
 

@@ -15,6 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from rerun.experimental import ViewerClient
+
 from flexrobot_common.errors import UserError
 
 from .sinks import rerun_executable
@@ -29,8 +31,6 @@ def _free_port() -> int:
 def screenshot(rrd, png, *, time_s: float | None = None, timeline: str = "sim_time",
                settle_s: float = 2.0, load_timeout_s: float = 60.0) -> Path:
     """Render `rrd` to `png` (the viewer's default size, 1920 x 1080) and return the PNG path."""
-    from rerun.experimental import ViewerClient
-
     rrd, png = Path(rrd).resolve(), Path(png).resolve()
     if not rrd.is_file():
         raise UserError(f"recording {str(rrd)!r} does not exist")

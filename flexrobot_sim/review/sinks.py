@@ -7,6 +7,7 @@ the stores apart (each one selectable in the viewer).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import socket
@@ -14,18 +15,19 @@ import subprocess
 import time
 import uuid
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import rerun as rr
+import rerun_cli
 
 from flexrobot_common.errors import UserError
+from flexrobot_common.output_file import OutputError, final_name
 
 DEFAULT_PORT = 9876
 
 
 def rerun_executable() -> str:
     """The rerun CLI bundled with the rerun-sdk wheel (the one matching the SDK)."""
-    import rerun_cli
-
     path = Path(rerun_cli.__file__).with_name("rerun")
     if not path.exists():
         raise UserError(f"the rerun viewer binary is missing at {str(path)!r}; reinstall rerun-sdk")
@@ -50,8 +52,6 @@ VIEWER_CONNECT_TIMEOUT_S = 3.0
 
 def viewer_host_port(url: str) -> tuple[str, int]:
     """(host, port) of a rerun+http(s)://HOST[:PORT]/proxy URL (port default: 80 / 443)."""
-    from urllib.parse import urlsplit
-
     parts = urlsplit(re.sub(r"^rerun\+?", "", url) if not url.startswith("rerun://") else "http" + url[5:])
     try:
         port = parts.port
@@ -140,10 +140,6 @@ PROBE_BYTES = 1 << 16
 def _probe_writable(path: Path) -> None:
     """OutputError unless `path` takes PROBE_BYTES now: rerun's file sink blocks for ever in
     set_sinks when its first write fails (disk full), and a read-only directory is a traceback."""
-    import contextlib
-
-    from flexrobot_common.output_file import OutputError, final_name
-
     try:
         with open(path, "wb") as fh:
             fh.write(bytes(PROBE_BYTES))

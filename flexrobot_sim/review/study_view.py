@@ -18,11 +18,8 @@ Overview (static):
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import re
-import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,13 +27,18 @@ import numpy as np
 import rerun as rr
 
 from flexrobot_common.errors import UserError
+from flexrobot_sim.optimize.results import read_trials
+from flexrobot_sim.study.results import csv_text, read_table
+from flexrobot_sim.study.store import read_spec
 
 from .blueprint import STUDY_APP, study_blueprint
+from .figures import run_figures
+from .options import ReviewOptions, ReviewResult, log_run_with, record_many, run_fatigue_with
 from .plot2d import Axes2D, padded_range
+from .reader import read_run
 
 COLORS = {"chosen": (242, 183, 1), "pareto": (232, 84, 63), "ok": (170, 170, 170), "skipped": (60, 60, 60),
           "error": (20, 20, 20), "missing": (60, 60, 60)}
-FIXED = ("mass_kg", "J_m_percent", "J_osc_m", "pareto", "lifetime_h", "chosen", "status")
 
 
 @dataclass
@@ -75,6 +77,7 @@ class Study:
     rows: list[ConfigRow]
     runs: dict[int, Path]                    # c -> run MCAP
     settings: dict                           # the study's canonical spec (haigh, miner, ...) or {}
+    grid: bool = True                        # False: an optimisation directory (trials.csv, no grid)
 
     @property
     def candidates(self) -> list[ConfigRow]:
@@ -100,49 +103,22 @@ def _number_or_none(text: str) -> float | None:
         return None
 
 
-def _csv_text(v) -> str:
-    """A value as results.csv writes it (flexrobot_sim.study.results: repr floats, true/false)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "inf" if math.isinf(v) else repr(v)
-    return str(v)
-
-
 def _flag(text: str) -> bool:
     return str(text).strip().lower() in ("1", "true", "yes")
-
-
-def _settings(path: Path) -> dict:
-    """The study's canonical spec from DIR/study.sqlite (read only), or {} without it."""
-    db = path / "study.sqlite"
-    if not db.is_file():
-        return {}
-    try:
-        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True)
-        try:
-            row = con.execute("SELECT value FROM meta WHERE key = 'spec'").fetchone()
-        finally:
-            con.close()
-        return json.loads(row[0]) if row else {}
-    except (sqlite3.Error, json.JSONDecodeError):
-        return {}
 
 
 def read_study(path) -> Study:
     """results.csv, the run files and (when present) the study settings of a study directory."""
     path = Path(path)
     csv_path = path / "results.csv"
-    if not csv_path.is_file():
+    grid = csv_path.is_file() or not (path / "trials.csv").is_file()
+    if not csv_path.is_file() and grid:
         raise UserError(f"{str(path)!r} is not a study directory (no results.csv)")
-    with open(csv_path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        header = reader.fieldnames or []
-        missing = [c for c in ("c", *FIXED) if c not in header]
-        if missing:
-            raise UserError(f"{str(csv_path)!r}: missing column(s) {', '.join(missing)}")
-        keys = header[1:header.index("mass_kg")]
-        raw = list(reader)
+    if grid:
+        keys, _header, raw = read_table(csv_path)
+    else:                    # `flexrobot optimize -o DIR`: trials.csv, trials numbered instead of c
+        csv_path = path / "trials.csv"
+        keys, raw = read_trials(csv_path)
     rows = []
     for i, d in enumerate(raw, start=2):
         where = f"{csv_path.name} line {i}"
@@ -156,23 +132,25 @@ def read_study(path) -> Study:
                               lifetime_h=_float(d["lifetime_h"], where), chosen=_flag(d["chosen"]),
                               critical_point=d.get("critical_point") or ""))
     rows.sort(key=lambda r: r.c)
-    settings = _settings(path)
+    settings = read_spec(path)
     axis_values = []
     axes = {a[0]: a[1] for a in settings.get("axes", []) if isinstance(a, list) and len(a) == 2}
     for k in keys:
         seen = list(dict.fromkeys(r.params[k] for r in rows))
         if k in axes:   # grid order from the study; values as results.csv writes them (repr)
-            order = {_csv_text(v): i for i, v in enumerate(axes[k])}
+            order = {csv_text(v): i for i, v in enumerate(axes[k])}
             seen.sort(key=lambda v: order.get(v, len(order)))
         else:   # numbers in numeric order, then the rest (e.g. profile names) as text
             seen.sort(key=lambda v: (_number_or_none(v) is None, _number_or_none(v) or 0.0, v))
         axis_values.append(seen)
     runs = {}
-    for p in sorted((path / "runs").glob("c*.mcap")):
-        m = re.fullmatch(r"c(\d+)", p.stem)
+    prefix = "c" if grid else "t"          # runs/cNN.mcap of a study, runs/tNNNN.mcap of an optimisation
+    for p in sorted((path / "runs").glob(f"{prefix}*.mcap")):
+        m = re.fullmatch(prefix + r"(\d+)", p.stem)
         if m:
             runs[int(m.group(1))] = p
-    return Study(path, keys, axis_values, rows, runs, settings)
+    return Study(path, keys, axis_values, rows, runs, settings, grid)
+
 
 
 CURRENT_COLOR = (80, 220, 255)
@@ -317,7 +295,12 @@ def _results_markdown(st: Study) -> str:
 def log_study(rec: rr.RecordingStream, st: Study, current: int | None = None) -> dict:
     """The study overview (the configuration `current` marked); returns counts for the CLI line."""
     log_pareto(rec, st, current=current)
-    log_configuration_matrix(rec, st, current=current)
+    if st.grid:
+        log_configuration_matrix(rec, st, current=current)
+    else:                    # continuous parameters have no grid to draw
+        rec.log("study/configuration_matrix/note", rr.TextDocument(
+            "An optimisation has no configuration grid: c is the trial number; the parallel coordinates of "
+            "the Pareto set are in report.md (figures/parallel_coordinates.png)."), static=True)
     log_lifetimes(rec, st)
     report = st.path / "report.md"
     text = report.read_text() if report.is_file() else f"# Study `{st.path.name}`"
@@ -330,11 +313,8 @@ def log_study(rec: rr.RecordingStream, st: Study, current: int | None = None) ->
             "chosen": next((f"c={r.c}" for r in st.rows if r.chosen), "none")}
 
 
-def review_study(src: Path, out: Path | None, url: str | None, options):
+def review_study(src: Path, out: Path | None, url: str | None, options: ReviewOptions) -> ReviewResult:
     """One recording per selected run (overview + run), or the overview alone, to one .rrd and/or a viewer."""
-    from .reader import read_run
-    from .review import ReviewOptions, ReviewResult, log_run_with, record_many, run_fatigue_with
-
     st = read_study(src)
     wanted = {"all": set(st.runs), "candidates": {r.c for r in st.candidates} & set(st.runs),
               "none": set()}[options.runs]
@@ -362,8 +342,6 @@ def review_study(src: Path, out: Path | None, url: str | None, options):
             fat = run_fatigue_with(run, opts) if analyse else None
             result.recordings[name] = log_run_with(rec, run, opts, fatigue=fat if fat is not None else analyse)
             if options.figures_dir is not None and c in candidates:
-                from .figures import run_figures
-
                 result.figures += run_figures(run, fat, options.figures_dir, name).values()
         return STUDY_APP, name, blueprint, fn
 

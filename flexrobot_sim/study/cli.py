@@ -2,9 +2,16 @@
 
 import errno
 import signal
+import sqlite3
 import sys
+from pathlib import Path
 
-from flexrobot_sim.review.live import add_rerun_argument
+from flexrobot_common.output_file import OutputError, refuse_inputs
+from flexrobot_sim.review.live import SPAWN, add_rerun_argument
+from flexrobot_sim.study.report import describe_design
+from flexrobot_sim.study.runner import run_study
+from flexrobot_sim.study.spec import load_study
+from flexrobot_sim.study.store import DB_NAME
 
 
 def register(subparsers) -> None:
@@ -37,18 +44,9 @@ def _sigterm(signum, frame):
 
 
 def run(args) -> int:
-    import sqlite3
-    from pathlib import Path
-
-    from flexrobot_common.output_file import OutputError, refuse_inputs
-    from flexrobot_sim.review.live import SPAWN
-    from flexrobot_sim.study.report import describe_design
-    from flexrobot_sim.study.runner import run_study
-    from flexrobot_sim.study.spec import load_study
-    from flexrobot_sim.study.store import DB_NAME
-
     spec = load_study(args.study)
     if args.rerun not in (None, SPAWN):
+        # why: sinks loads rerun; this module must stay light
         from flexrobot_sim.review.sinks import check_viewer, grpc_url
 
         check_viewer(grpc_url(args.rerun))     # before any worker starts: seconds, not a hang

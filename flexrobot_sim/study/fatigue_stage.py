@@ -12,8 +12,14 @@ fails statically (lifetime 0).
 import math
 import os
 import time
+import traceback
 from pathlib import Path
 
+import numpy as np
+
+from flexrobot_fatigue.material import get_material
+from flexrobot_fatigue.replay import read_stress_series
+from flexrobot_fatigue.series_analysis import analyse
 from flexrobot_sim.study.evaluate import error_status
 
 
@@ -30,12 +36,6 @@ def fatigue_task(task: dict) -> dict:
     t0 = time.perf_counter()
     row = dict(c=task["c"], status="ok", lifetime_s=None, critical_point=None, points=[])
     try:
-        import numpy as np
-
-        from flexrobot_fatigue.material import get_material
-        from flexrobot_fatigue.replay import read_stress_series
-        from flexrobot_fatigue.series_analysis import analyse
-
         series = read_stress_series(str(Path(task["out_dir"]) / task["mcap"]))
         materials = {**(task.get("point_materials") or {}), **(series.point_materials or {})}
         start, stop, step = task["angles_deg"]
@@ -72,8 +72,6 @@ def fatigue_task(task: dict) -> dict:
     except Exception as exc:
         row["status"] = error_status(exc)
         if os.environ.get("FLEXROBOT_STUDY_TRACEBACK"):
-            import traceback
-
             traceback.print_exc()
     row["wall_s"] = time.perf_counter() - t0
     return row

@@ -11,6 +11,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 
+from flexrobot_sim.criteria import CRITERIA, DEFAULT_OBJECTIVES
 from flexrobot_sim.study.results import Row, StudyResult
 
 FIGURES = {"matrix": "configuration_matrix.png", "pareto": "pareto_front.png", "lifetime": "lifetime.png"}
@@ -80,8 +81,17 @@ def configuration_matrix(result: StudyResult, path: Path) -> Path:
 
 
 def pareto_front(result: StudyResult, path: Path) -> Path:
-    """Fig. 4: J_osc over J_m for every simulated configuration, labelled with c."""
-    ok = [r for r in result.rows if r.ok]
+    """Fig. 4: the second objective over the first (default J_osc over J_m) for every simulated
+    configuration, labelled with c; axes labelled by the criteria (criteria.CRITERIA)."""
+    cx, cy = (CRITERIA[n] for n in result.spec.objectives[:2])
+
+    def X(r):
+        return r.objective(cx.name) * cx.display_factor
+
+    def Y(r):
+        return r.objective(cy.name) * cy.display_factor
+
+    ok = [r for r in result.rows if r.ok and r.objective(cx.name) is not None and r.objective(cy.name) is not None]
     fig = Figure(figsize=(7.0, 5.0))
     ax = fig.add_subplot()
     if not ok:
@@ -94,27 +104,30 @@ def pareto_front(result: StudyResult, path: Path) -> Path:
             groups.setdefault(r.k[:1] + r.k[2:], []).append(r)
         for members in groups.values():
             members.sort(key=lambda r: r.k[1])
-            ax.plot([r.J_m_percent for r in members], [r.J_osc_m * 1e3 for r in members], color="#b0b0b0",
+            ax.plot([X(r) for r in members], [Y(r) for r in members], color="#b0b0b0",
                     linewidth=0.7, zorder=1)
-    cands = result.candidates
-    ax.scatter([r.J_m_percent for r in ok], [r.J_osc_m * 1e3 for r in ok], s=18, color="#606060", zorder=2,
+    # the front in the plotted pair (with more than two objectives, the rest are not drawn)
+    cands = sorted((r for r in result.candidates if r in ok), key=lambda r: (X(r), Y(r), r.c))
+    ax.scatter([X(r) for r in ok], [Y(r) for r in ok], s=18, color="#606060", zorder=2,
                label="configuration")
-    ax.step([r.J_m_percent for r in cands], [r.J_osc_m * 1e3 for r in cands], where="post", color=_COLOURS["pareto"],
+    ax.step([X(r) for r in cands], [Y(r) for r in cands], where="post", color=_COLOURS["pareto"],
             linewidth=1.2, zorder=3)
-    ax.scatter([r.J_m_percent for r in cands], [r.J_osc_m * 1e3 for r in cands], s=36, color=_COLOURS["pareto"],
+    ax.scatter([X(r) for r in cands], [Y(r) for r in cands], s=36, color=_COLOURS["pareto"],
                zorder=4, label="Pareto candidate")
-    if result.chosen is not None:
-        ax.scatter([result.chosen.J_m_percent], [result.chosen.J_osc_m * 1e3], s=220, marker="*",
+    if result.chosen is not None and result.chosen in ok:
+        ax.scatter([X(result.chosen)], [Y(result.chosen)], s=220, marker="*",
                    color=_COLOURS["chosen"], edgecolor="black", zorder=5, label=f"chosen (c={result.chosen.c})")
     for r in ok:
-        ax.annotate(str(r.c), (r.J_m_percent, r.J_osc_m * 1e3), xytext=(3, 3), textcoords="offset points",
+        ax.annotate(str(r.c), (X(r), Y(r)), xytext=(3, 3), textcoords="offset points",
                     fontsize=7, fontweight="bold" if r.pareto else "normal")
-    ys = np.array([r.J_osc_m for r in ok])
+    ys = np.array([Y(r) for r in ok])
     if ys.min() > 0 and ys.max() / ys.min() > 30:
         ax.set_yscale("log")
-    ax.set_xlabel("mass change J_m [%]")
-    ax.set_ylabel("max. end-effector error J_osc [mm]")
-    ax.set_title("Pareto front: end-effector oscillation over mass change", fontsize=10)
+    ax.set_xlabel(cx.axis_label())
+    ax.set_ylabel(cy.axis_label())
+    default = tuple(result.spec.objectives) == DEFAULT_OBJECTIVES
+    ax.set_title("Pareto front: end-effector oscillation over mass change" if default else
+                 f"Pareto front: {cy.name} over {cx.name}", fontsize=10)
     ax.grid(True, linewidth=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -4,7 +4,8 @@ import math
 import os
 from pathlib import Path
 
-from flexrobot_sim.study.results import Row, StudyResult
+from flexrobot_sim.criteria import CRITERIA
+from flexrobot_sim.study.results import Row, StudyResult, objective_text
 
 
 def _num(v, fmt: str) -> str:
@@ -25,8 +26,9 @@ def describe_design(result: StudyResult, r: Row) -> str:
 
 def _table(result: StudyResult, rows: list[Row], *, fatigue: bool) -> list[str]:
     axes = result.spec.axes
+    extra = [CRITERIA[n] for n in result.spec.objectives if n not in ("J_m", "J_osc_pos_max")]
     head = ["c", *(f"{a.label} [{a.unit}]" if a.unit else a.label for a in axes), "mass [kg]", "J_m [%]",
-            "J_osc [mm]", "Pareto"]
+            "J_osc [mm]", *(f"{c.name} [{c.display_unit}]" for c in extra), "Pareto"]
     if fatigue:
         head += ["lifetime [h]", "critical point", "utilisation"]
     head += ["status"]
@@ -36,7 +38,9 @@ def _table(result: StudyResult, rows: list[Row], *, fatigue: bool) -> list[str]:
                  *(a.display(r.params[a.key]).removesuffix(f" {a.unit}") if a.unit else str(r.params[a.key])
                    for a in axes),
                  _num(r.mass_kg, ".4f"), _num(r.J_m_percent, "+.2f"),
-                 _num(None if r.J_osc_m is None else r.J_osc_m * 1e3, ".4g"), "yes" if r.pareto else ""]
+                 _num(None if r.J_osc_m is None else r.J_osc_m * 1e3, ".4g"),
+                 *(_num(None if r.objective(c.name) is None else r.objective(c.name) * c.display_factor, ".4g")
+                   for c in extra), "yes" if r.pareto else ""]
         if fatigue:
             cells += [_life(r), r.critical_point or "", _num(r.utilisation, ".3f")]
         cells += [r.status.replace("|", "/")]
@@ -50,13 +54,15 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
     L = [f"# Design study: {spec.name}", ""]
     if spec.description:
         L += [spec.description.strip(), ""]
-    L += ["Paper Algorithm 1 (grid, load-case simulations, Pareto front of J_m and J_osc) followed by "
-          "Algorithm 2 (critical cutting plane fatigue) on the Pareto candidates.", ""]
+    L += [f"Paper Algorithm 1 (grid, load-case simulations, Pareto front of {' and '.join(spec.objectives)}) "
+          "followed by Algorithm 2 (critical cutting plane fatigue) on the Pareto candidates.", ""]
     L += ["## Chosen design", ""]
     if result.chosen is not None:
         L += [f"**{describe_design(result, result.chosen)}**: mass {result.chosen.mass_kg:.4f} kg, "
               f"J_m = {result.chosen.J_m_percent:+.2f} %, J_osc = {result.chosen.J_osc_m * 1e3:.4g} mm, "
-              f"estimated lifetime {_life(result.chosen)}"
+              + "".join(f"{objective_text(result.chosen, n)}, " for n in spec.objectives
+                        if n not in ("J_m", "J_osc_pos_max"))
+              + f"estimated lifetime {_life(result.chosen)}"
               f"{'' if _life(result.chosen) == 'infinite' else ' h'}.", ""]
     else:
         L += ["**No design chosen.**", ""]
@@ -81,7 +87,11 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
           + f" after {spec.warmup_cycles} warm-up cycle(s), the last analysed as the periodic steady state "
           "(damage per cycle, lifetime = t_cycle / D_cycle); output rate: "
           + (f"{spec.rate_hz:g} Hz" if spec.rate_hz else "as in the robot file"),
-          "- criteria: J_m = (m/m_0 - 1) 100 %, J_osc = max over t of the end-effector position error",
+          "- criteria: J_m = (m/m_0 - 1) 100 %, J_osc = J_osc_pos_max = max over t of the end-effector position "
+          "error; the Pareto objectives (all minimised): "
+          + ", ".join(f"{n} ({CRITERIA[n].label}, {CRITERIA[n].unit})" for n in spec.objectives)
+          + f"; settling band of t_settle: {spec.settle_tol_m * 1e3:g} mm; every run criterion is a column "
+          "of results.csv (README \"Quality criteria\")",
           f"- fatigue: cutting angles {spec.angles_deg[0]:g}:{spec.angles_deg[1]:g}:{spec.angles_deg[2]:g} deg, "
           f"Haigh {spec.haigh}, Miner {spec.miner}; required life {spec.required_life_h:g} h; "
           "lifetime of a configuration = minimum over its critical points; utilisation = the largest "

@@ -1,8 +1,9 @@
 """From committed rows to the study result: criteria, Pareto set, final design, results.csv.
 
-J_m = (m(p)/m_0 - 1) 100 % and J_osc = max_t |Delta r_E| (paper sec. 3.2); the candidates are
-the Pareto set of (J_m, J_osc), both minimised (eq. (3)); the final design is the lightest
-candidate whose estimated lifetime meets the required life (sec. 5.2).
+J_m = (m(p)/m_0 - 1) 100 % and J_osc = max_t |Delta r_E| (paper sec. 3.2), with the other run
+criteria of criteria.py; the candidates are the Pareto set of the study's objectives (default
+(J_m, J_osc_pos_max), all minimised, eq. (3)); the final design is the lightest candidate whose
+estimated lifetime meets the required life (sec. 5.2).
 """
 
 import csv
@@ -14,11 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from flexrobot_common.errors import UserError
+from flexrobot_fatigue.series_analysis import TRANSIENT_TOL
+from flexrobot_sim.criteria import CRITERIA, RUN_CRITERIA
 from flexrobot_sim.study.pareto import pareto_mask
 from flexrobot_sim.study.spec import Configuration, StudySpec, plain
 
+# the run criteria other than J_osc_m (criteria.CRITERIA columns), appended after the first columns
+CRITERIA_COLUMNS = tuple(CRITERIA[n].column for n in RUN_CRITERIA if CRITERIA[n].column != "J_osc_m")
 FIXED_COLUMNS = ("mass_kg", "J_m_percent", "J_osc_m", "pareto", "lifetime_h", "chosen", "status",
-                 "t_task_s", "critical_point", "utilisation", "note")
+                 "t_task_s", "critical_point", "utilisation", "note", *CRITERIA_COLUMNS)
 
 
 @dataclass
@@ -41,10 +47,19 @@ class Row:
     chosen: bool = False
     note: str | None = None
     mcap: str | None = None
+    J_osc_rot_max_rad: float | None = None
+    J_osc_rms_m: float | None = None
+    J_residual_m: float | None = None
+    t_settle_s: float | None = None
+    J_elastic_m: float | None = None
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    def objective(self, name: str) -> float | None:
+        """The SI value of a criterion (criteria.CRITERIA name) of this row, None if not known."""
+        return getattr(self, CRITERIA[name].column)
 
 
 @dataclass
@@ -59,7 +74,8 @@ class StudyResult:
     @property
     def candidates(self) -> list[Row]:
         """Pareto candidates ordered by J_m (lightest first)."""
-        return sorted((r for r in self.rows if r.pareto), key=lambda r: (r.J_m_percent, r.J_osc_m, r.c))
+        other = next((n for n in self.spec.objectives if n != "J_m"), "J_osc_pos_max")
+        return sorted((r for r in self.rows if r.pareto), key=lambda r: (r.J_m_percent, r.objective(other), r.c))
 
 
 def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, dict],
@@ -78,8 +94,11 @@ def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, di
         if row.ok:
             row.mass_kg, row.J_osc_m, row.t_task_s = s["mass_kg"], s["J_osc_m"], s["t_task_s"]
             row.J_m_percent = (row.mass_kg / m0_kg - 1.0) * 100.0
+            for col, v in (s.get("criteria") or {}).items():
+                if col in CRITERIA_COLUMNS:
+                    setattr(row, col, float(v))
         rows.append(row)
-    mark_pareto(rows)
+    mark_pareto(rows, spec.objectives)
     for row in rows:
         f = fatigue.get(row.c)
         if row.pareto and f is not None:
@@ -91,7 +110,7 @@ def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, di
                 u = crit.get("utilisation")
                 row.utilisation = float(u) if u is not None and math.isfinite(u) else None
                 row.note = fatigue_note(f["points"]) or row.note
-    chosen, reason = choose(rows, spec.required_life_h)
+    chosen, reason = choose(rows, spec.required_life_h, spec.objectives)
     if chosen is not None:
         chosen.chosen = True
     counts = {s: sum(1 for r in rows if _kind(r.status) == s) for s in ("ok", "skipped", "error", "missing")}
@@ -101,8 +120,6 @@ def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, di
 def fatigue_note(points: list[dict]) -> str | None:
     """The candidate's note from its fatigue points: static strength (von Mises above R_m: fails
     statically, lifetime 0; above R_e: yields) and a start transient that has not died away."""
-    from flexrobot_fatigue.series_analysis import TRANSIENT_TOL
-
     notes = []
     for verdict, word in (("fails", "fails statically (von Mises > R_m)"), ("yields", "yields (von Mises > R_e)")):
         hit = [p for p in points if p.get("static") == verdict]
@@ -121,14 +138,24 @@ def _kind(status: str) -> str:
     return "error" if status.startswith("error") else status
 
 
-def mark_pareto(rows: list[Row]) -> None:
-    """Set row.pareto on the non-dominated ok rows of (J_m, J_osc)."""
-    ok = [r for r in rows if r.ok]
+def mark_pareto(rows: list[Row], objectives=("J_m", "J_osc_pos_max")) -> None:
+    """Set row.pareto on the non-dominated ok rows of the objectives (criteria.CRITERIA names).
+    A row whose objectives are not all known (a run stored before its criteria) takes no part."""
+    ok = [r for r in rows if r.ok and all(r.objective(n) is not None for n in objectives)]
     if not ok:
         return
-    mask = pareto_mask(np.array([[r.J_m_percent, r.J_osc_m] for r in ok]))
+    mask = pareto_mask(np.array([[r.objective(n) for n in objectives] for r in ok]))
     for r, m in zip(ok, mask, strict=True):
         r.pareto = bool(m)
+
+
+def objective_text(row: Row, name: str) -> str:
+    """'J_residual = 1.234 mm': a criterion of a row in its display unit (criteria.CRITERIA)."""
+    c = CRITERIA[name]
+    v = row.objective(name)
+    if v is None:
+        return f"{name} = (not known)"
+    return f"{name} = {v * c.display_factor:{'+.2f' if name == 'J_m' else '.4g'}} {c.display_unit}"
 
 
 def _hours(h: float | None) -> str:
@@ -137,7 +164,7 @@ def _hours(h: float | None) -> str:
     return "infinite" if math.isinf(h) else f"{h:.4g} h"
 
 
-def choose(rows: list[Row], required_life_h: float) -> tuple[Row | None, str]:
+def choose(rows: list[Row], required_life_h: float, objectives=("J_m", "J_osc_pos_max")) -> tuple[Row | None, str]:
     """The lightest Pareto candidate whose lifetime >= required_life_h, and why."""
     cands = sorted((r for r in rows if r.pareto), key=lambda r: (r.mass_kg, r.J_osc_m, r.c))
     if not cands:
@@ -154,9 +181,9 @@ def choose(rows: list[Row], required_life_h: float) -> tuple[Row | None, str]:
                       f"longest-lived is c={best.c} with {_hours(best.lifetime_h)}")
     pick = meeting[0]
     lighter = cands[:cands.index(pick)]    # sorted by mass: these are lighter and fall short
-    why = (f"c={pick.c} is the lightest Pareto candidate (J_m = {pick.J_m_percent:+.2f} %, "
-           f"J_osc = {pick.J_osc_m * 1e3:.3f} mm) whose estimated lifetime ({_hours(pick.lifetime_h)}) "
-           f"meets the required {required_life_h:g} h")
+    shown = ["J_m", *(n for n in objectives if n != "J_m")]
+    why = (f"c={pick.c} is the lightest Pareto candidate ({', '.join(objective_text(pick, n) for n in shown)}) "
+           f"whose estimated lifetime ({_hours(pick.lifetime_h)}) meets the required {required_life_h:g} h")
     if lighter:
         why += "; the lighter candidates fall short: " + ", ".join(
             f"c={r.c} ({_hours(r.lifetime_h) if r.lifetime_h is not None else r.fatigue_status})"
@@ -190,7 +217,7 @@ def to_csv(result: StudyResult) -> str:
         w.writerow([r.c, *(_fmt(r.params[k]) for k in result.spec.keys), _fmt(r.mass_kg),
                     _fmt(r.J_m_percent), _fmt(r.J_osc_m), int(r.pareto), _fmt(r.lifetime_h),
                     int(r.chosen), r.status, _fmt(r.t_task_s), _fmt(r.critical_point), _fmt(r.utilisation),
-                    _fmt(r.note)])
+                    _fmt(r.note), *(_fmt(getattr(r, col)) for col in CRITERIA_COLUMNS)])
     return buf.getvalue()
 
 
@@ -206,3 +233,23 @@ def read_csv(path: Path) -> list[dict]:
     """results.csv rows as dicts of strings (for tests and the review tool)."""
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+def csv_text(v) -> str:
+    """A value as results.csv writes it (_fmt): the key for matching a study axis value to its cell."""
+    return _fmt(v)
+
+
+def read_table(path: Path) -> tuple[list[str], list[str], list[dict]]:
+    """results.csv as (parameter keys in column order, the header, rows as dicts of strings);
+    UserError naming the file when it lacks the configuration number or a column every study
+    writes (the first seven of FIXED_COLUMNS: older studies lack the later ones)."""
+    path = Path(path)
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        header = list(reader.fieldnames or [])
+        missing = [c for c in ("c", *FIXED_COLUMNS[:7]) if c not in header]
+        if missing:
+            raise UserError(f"{str(path)!r}: missing column(s) {', '.join(missing)}")
+        rows = list(reader)
+    return header[1:header.index(FIXED_COLUMNS[0])], header, rows

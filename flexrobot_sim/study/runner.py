@@ -6,6 +6,7 @@ every finished configuration is committed to SQLite at once, so --resume after a
 only what is missing and ends with the same results as an uninterrupted run.
 """
 
+import json
 import math
 import multiprocessing
 import os
@@ -16,15 +17,24 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing import forkserver
 from pathlib import Path
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import Progress as RichProgress
+
 from flexrobot_common.errors import UserError
+from flexrobot_sim.review.live import LiveStudyLogger
 from flexrobot_sim.study import evaluate as _evaluate
 from flexrobot_sim.study import fatigue_stage as _fatigue
 from flexrobot_sim.study.evaluate import error_status, run_name
+from flexrobot_sim.study.reference_trajectory import reference_trajectory
+from flexrobot_sim.study.report import write_report
 from flexrobot_sim.study.results import StudyResult, assemble, write_csv
 from flexrobot_sim.study.spec import StudySpec, grid
 from flexrobot_sim.study.store import StudyStore, check_writable
+from flexrobot_sim.study.validate import validate_spec
 
 # Modules a forkserver imports once, so every pool worker starts warm.
 _PRELOAD = ["numpy", "scipy", "flexrobot_sim.robot", "flexrobot_sim.simulate", "flexrobot_sim.bag",
@@ -41,8 +51,6 @@ _ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NU
 def _start_forkserver_single_threaded() -> None:
     """Start the forkserver with one BLAS/OpenMP thread per worker (the pool is the parallelism;
     more threads per process would oversubscribe the cores). The caller's environment is restored."""
-    from multiprocessing import forkserver
-
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     try:
         for k in _ONE_THREAD:
@@ -124,7 +132,7 @@ class DaskExecutor:
     def __enter__(self):
         if "://" not in self.address:
             raise UserError(f"--scheduler {self.address!r}: expected an address like tcp://HOST:PORT")
-        from distributed import Client
+        from distributed import Client  # why: dask loads only for a distributed study
 
         try:
             self.client = Client(self.address, timeout=f"{self.timeout_s}s", set_as_default=False)
@@ -141,7 +149,7 @@ class DaskExecutor:
         return False
 
     def map_unordered(self, fn: Callable, tasks: list[dict]) -> Iterator[Outcome]:
-        from distributed import as_completed as dask_completed
+        from distributed import as_completed as dask_completed  # why: dask loads only for a distributed study
 
         token = uuid.uuid4().hex[:8]
         futures = {self.client.submit(fn, t, pure=False, retries=1, key=f"flexrobot-{token}-c{t['c']}"): t
@@ -171,16 +179,6 @@ class Progress:
     def stage(self, title: str, total: int) -> "Progress":
         self.title, self.total, self.done, self.t0 = title, total, 0, time.perf_counter()
         if self.tty and total:
-            from rich.console import Console
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
-            from rich.progress import Progress as RichProgress
-
             self._bar = RichProgress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                      TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                                      console=Console(file=self.stream, force_terminal=True), transient=False)
@@ -232,11 +230,32 @@ def make_executor(workers: int | None = None, scheduler: str | None = None):
     return DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
 
 
-def _sim_task(spec: StudySpec, out_dir: Path, cfg, total: int) -> dict:
-    return dict(c=cfg.c, params=cfg.params, overrides=spec.overrides(cfg.params),
+def _sim_task(spec: StudySpec, out_dir: Path, cfg, total: int, load_case: dict | None = None) -> dict:
+    # load_case: the reference configuration's trajectory, shared by all (reference_trajectory)
+    return dict(c=cfg.c, params=cfg.params, overrides={**spec.overrides(cfg.params), **(load_case or {})},
                 robot_path=str(spec.robot_path) if spec.robot_path else None, out_dir=str(out_dir),
                 mcap=f"runs/{run_name(cfg.c, total)}", cycles=spec.cycles, rate_hz=spec.rate_hz,
-                warmup_cycles=spec.warmup_cycles)
+                warmup_cycles=spec.warmup_cycles, settle_tol_m=spec.settle_tol_m)
+
+
+def _criteria_key(c: int) -> str:
+    return f"criteria.c{int(c)}"
+
+
+def put_criteria(store: StudyStore, row: dict) -> None:
+    """Commit a configuration's run criteria ({results column: SI value}) as a meta entry, before
+    its row: a kill between the two leaves the configuration to do, never a row without them."""
+    if row.get("criteria"):
+        store.set_meta(_criteria_key(row["c"]), json.dumps(row["criteria"], sort_keys=True))
+
+
+def configs_with_criteria(store: StudyStore) -> dict[int, dict]:
+    """store.configs() with each row's run criteria (an empty dict where none were stored)."""
+    out = store.configs()
+    for c, row in out.items():
+        text = store.get_meta(_criteria_key(c))
+        row["criteria"] = json.loads(text) if text else {}
+    return out
 
 
 def _run_stage(executor, fn, tasks: list[dict], progress: Progress, title: str, on_result,
@@ -282,8 +301,6 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
     out_dir = Path(out_dir)
     mass_fn = mass_fn or _evaluate.reference_mass
     if validate:
-        from flexrobot_sim.study.validate import validate_spec
-
         validate_spec(spec)
     configs = grid(spec)
     if configs and all(c.skipped_by is not None for c in configs):
@@ -294,7 +311,6 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
     executor = make_executor(workers, scheduler)
     live = None
     if rerun is not None:        # before DIR is touched: a bad address or no viewer leaves no study behind
-        from flexrobot_sim.review.live import LiveStudyLogger
 
         live = LiveStudyLogger(rerun, name=spec.name)
     try:
@@ -316,6 +332,7 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
 def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, fatigue_fn, mass_fn, figures,
                live, t0) -> StudyRun:
     def put_config(row: dict) -> None:
+        put_criteria(store, row)
         store.put_config(row)
         if live is not None:
             live.configuration(row)
@@ -348,15 +365,16 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
                 if cfg.skipped_by is not None and cfg.c not in done:
                     put_config(dict(c=cfg.c, params=cfg.params, status="skipped",
                                     note=f"constraint {cfg.skipped_by}"))
-            todo = [_sim_task(spec, out_dir, cfg, len(configs)) for cfg in configs
-                    if cfg.skipped_by is None and cfg.c not in done]
+            pending = [cfg for cfg in configs if cfg.skipped_by is None and cfg.c not in done]
+            load_case = reference_trajectory(spec, out_dir, resume=resume) if pending else {}
+            todo = [_sim_task(spec, out_dir, cfg, len(configs), load_case) for cfg in pending]
             n_skip = sum(c.skipped_by is not None for c in configs)
             progress.log(f"study {spec.name!r}: {len(configs)} configurations, {n_skip} skipped by "
                          f"constraints, {len(configs) - n_skip - len(todo)} already done, {len(todo)} to simulate"
                          + (f", on {executor.description}" if todo else ""))
             _run_stage(executor, evaluate_fn, todo, progress, "simulate",
                        lambda task, row: put_config(row), _describe_sim)
-            stored = store.configs()
+            stored = configs_with_criteria(store)
             result = assemble(spec, configs, stored, store.fatigue(), m0)
             have = store.fatigue()
             ftasks = [dict(c=r.c, out_dir=str(out_dir), mcap=r.mcap, point_materials=stored[r.c]["point_materials"],
@@ -367,16 +385,16 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
                              f"fatigue (Algorithm 2) on {len(ftasks)}")
             _run_stage(executor, fatigue_fn, ftasks, progress, "fatigue",
                        lambda task, row: put_fatigue(row), _describe_fatigue)
-            result = assemble(spec, configs, store.configs(), store.fatigue(), m0)
+            result = assemble(spec, configs, configs_with_criteria(store), store.fatigue(), m0)
         finally:
             store.close()
     csv_path = write_csv(result, out_dir / "results.csv")
     figs = {}
     if figures:
+        # why: figures loads matplotlib; this module must stay light
         from flexrobot_sim.study.figures import write_figures
 
         figs = write_figures(result, out_dir / "figures")
-    from flexrobot_sim.study.report import write_report
 
     report_path = write_report(result, out_dir / "report.md", figs, out_dir)
     return StudyRun(result, out_dir, csv_path, report_path, figs, len(todo), len(ftasks),

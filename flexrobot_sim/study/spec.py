@@ -14,9 +14,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from flexrobot_common.errors import UserError
 from flexrobot_common.paths import config_file
 from flexrobot_common.yaml_file import read_yaml
+from flexrobot_sim import criteria as _criteria
 from flexrobot_sim.study.expr import Expression, parse_expression
 
 DEFAULT_STUDY = "study.yaml"
@@ -24,9 +27,9 @@ DEFAULT_STUDY = "study.yaml"
 DISPLAY_UNITS = {"m": 1.0, "mm": 1e3, "cm": 1e2, "kg": 1.0, "g": 1e3, "rad": 1.0,
                  "deg": 180.0 / math.pi, "Pa": 1.0, "MPa": 1e-6, "GPa": 1e-9, "": 1.0}
 _TOP_KEYS = {"name", "description", "robot", "set", "parameters", "reference", "constraints",
-             "simulate", "fatigue"}
+             "simulate", "fatigue", "optimize", "objectives"}   # optimize: read by flexrobot_sim.optimize.space
 _AXIS_KEYS = {"key", "values", "linspace", "label", "unit"}
-_SIM_KEYS = {"cycles", "rate_hz", "warmup_cycles"}
+_SIM_KEYS = {"cycles", "rate_hz", "warmup_cycles", "settle_tol_m"}
 # cycles simulated before those analysed: the first cycle starts from rest, the second still
 # carries its decay; from the third on the damage per cycle of the default robot changes < 1 %
 DEFAULT_WARMUP_CYCLES = 2
@@ -80,6 +83,8 @@ class StudySpec:
     angles_deg: tuple[float, float, float] = (0.0, 180.0, 1.0)   # start, stop (exclusive), step
     haigh: str = "fkm"
     miner: str = "original"
+    objectives: tuple[str, ...] = _criteria.DEFAULT_OBJECTIVES   # criteria.CRITERIA names, minimised
+    settle_tol_m: float = _criteria.DEFAULT_SETTLE_TOL_M          # settling band of t_settle
     canonical: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -92,8 +97,6 @@ class StudySpec:
 
     def angles(self):
         """The cutting angles Phi in degrees (paper Algorithm 2)."""
-        import numpy as np
-
         start, stop, step = self.angles_deg
         return np.arange(start, stop, step, dtype=float)
 
@@ -202,6 +205,19 @@ def _warmup(v) -> int:
     return n
 
 
+def _objectives(raw) -> tuple[str, ...]:
+    """study.objectives: two or more distinct criterion names (criteria.CRITERIA, aliases resolved)."""
+    if raw is None:
+        return _criteria.DEFAULT_OBJECTIVES
+    if not isinstance(raw, list) or len(raw) < 2:
+        raise UserError(f"study.objectives must be a list of at least two criteria such as "
+                        f"{list(_criteria.DEFAULT_OBJECTIVES)}, got {raw!r}")
+    names = tuple(_criteria.criterion(n, "study.objectives").name for n in raw)
+    if len(set(names)) != len(names):
+        raise UserError(f"study.objectives: criterion {next(n for n in names if names.count(n) > 1)!r} repeated")
+    return names
+
+
 def _axis(raw, i: int) -> Axis:
     where = f"study.parameters[{i}]"
     raw = _mapping(raw, where)
@@ -289,12 +305,21 @@ def parse_study(data, source: Path | None = None) -> StudySpec:
                                 positive=True),
         angles_deg=angles,
         haigh=str(fat.get("haigh", "fkm")), miner=str(fat.get("miner", "original")),
+        objectives=_objectives(s.get("objectives")),
+        settle_tol_m=_criteria.check_settle_tol(sim.get("settle_tol_m", _criteria.DEFAULT_SETTLE_TOL_M),
+                                                "study.simulate.settle_tol_m"),
     )
     robot_file = robot_path if robot_path is not None else config_file("robot.yaml")
     robot_sha = hashlib.sha256(robot_file.read_bytes()).hexdigest() if robot_file.is_file() else None
     canonical = {
-        k: v for k, v in spec_kwargs.items() if k not in ("source", "robot_path", "axes", "constraints", "description")
+        k: v for k, v in spec_kwargs.items()
+        if k not in ("source", "robot_path", "axes", "constraints", "description", "objectives", "settle_tol_m")
     }
+    # hashed only when not the default, so a study started before these keys existed still resumes
+    if spec_kwargs["objectives"] != _criteria.DEFAULT_OBJECTIVES:
+        canonical["objectives"] = list(spec_kwargs["objectives"])
+    if spec_kwargs["settle_tol_m"] != _criteria.DEFAULT_SETTLE_TOL_M:
+        canonical["settle_tol_m"] = spec_kwargs["settle_tol_m"]
     canonical.update(
         robot=str(robot_path) if robot_path else None, robot_sha256=robot_sha,
         axes=[[a.key, list(a.values)] for a in axes], constraints=[c.text for c in constraints],

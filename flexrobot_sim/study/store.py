@@ -182,3 +182,20 @@ def check_writable(out_dir: Path) -> Path:
     except OSError as exc:
         raise UserError(f"output directory {str(out_dir)!r} is not writable: {exc.strerror or exc}") from None
     return out_dir
+
+
+def read_spec(out_dir: Path) -> dict:
+    """The canonical spec a study directory's database holds (meta 'spec'), opened read-only so a
+    reader never writes or locks it; {} without a database or with an unreadable one."""
+    db = Path(out_dir) / DB_NAME
+    if not db.is_file():
+        return {}
+    try:
+        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            row = con.execute("SELECT value FROM meta WHERE key = 'spec'").fetchone()
+        finally:
+            con.close()
+        return json.loads(row[0]) if row else {}
+    except (sqlite3.Error, json.JSONDecodeError):
+        return {}

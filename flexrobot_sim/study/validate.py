@@ -2,12 +2,11 @@
 of the robot description (one clear UserError naming it otherwise)."""
 
 from flexrobot_common.errors import UserError
+from flexrobot_sim.robot import load_robot
 from flexrobot_sim.study.spec import StudySpec
 
 
 def validate_spec(spec: StudySpec) -> None:
-    from flexrobot_sim.robot import load_robot
-
     robot = str(spec.robot_path) if spec.robot_path else None
     ref = spec.reference_overrides()
     try:

@@ -108,7 +108,7 @@ def ros_node(env: dict, name: str = "test_probe"):
 
 def collect(node, topic: str, type_cls, out: list, qos=None):
     """Subscribe raw (reliable, keep all) and append the received bytes to out."""
-    from flexrobot_fatigue.nodes.common import stream_qos
+    from flexrobot_common.ros_node import stream_qos
 
     return node.create_subscription(type_cls, topic, out.append, qos or stream_qos(), raw=True)
 
