@@ -92,7 +92,7 @@ def main() -> int:
         sim_s, sim_first, _, code = timed([fl, "simulate"], repo, env)
         one_link = tmp / "one_link.yaml"
         subprocess.run([str(repo / ".venv" / "bin" / "python"), "-c",
-                        "import sys, yaml; from flexrobot_sim.dynamics.subsystem_dynamics import elastic_chain_spec as s; "
+                        "import sys, yaml; from flexrobot_sim.example_robots import elastic_chain_spec as s; "
                         "d = s(1, shapes=(4, 2, 1)); d['joints'][0]['prescribed'] = True; "
                         "yaml.safe_dump(d, open(sys.argv[1], 'w'))", str(one_link)], check=True, cwd=repo, env=env)
         print("== first flexrobot simulate of another layout (1 link, prescribed joint, shapes 4,2,1)", flush=True)

@@ -3,7 +3,7 @@ against the direct form M(q) ddq = rhs (flexrobot_sim.dynamics.model), side by s
 
     .venv/bin/python benchmarks/dynamics_bench.py [--links 1,2,3,5,10,20] [--shapes 3,3,2]
 
-Chains of n subsystems (motor-gearbox unit + elastic link, subsystem_dynamics.elastic_chain, shape
+Chains of n subsystems (motor-gearbox unit + elastic link, example_robots.elastic_chain, shape
 functions (v, w, theta) per link).  Prints, per chain: the time of one forward-dynamics evaluation
 ddq(q, dq, tau) (called from compiled code, best of several repeats, so the ~10 us Python dispatch of
 the ModelData is not in it), the ratio direct / recursive, the recursion's time per link, the local
@@ -21,10 +21,12 @@ import time
 import numpy as np
 from numba import njit
 
+from flexrobot_sim import example_robots
 from flexrobot_sim.dynamics import integrate
 from flexrobot_sim.dynamics import model as direct
 from flexrobot_sim.dynamics import subsystem_dynamics as sd
 from flexrobot_sim.dynamics.control import feedforward
+from flexrobot_sim.dynamics.solver_interface import Reference, StepState
 from flexrobot_sim.simulate import Simulator
 
 
@@ -72,24 +74,24 @@ def state(model, rng):
 
 
 def step_time(robot, run, budget_s=0.5) -> float:
-    """Seconds per integrator step of `run` (integrate.genalpha_run's signature) on the robot's load case."""
+    """Seconds per integrator step of `run` (integrate.genalpha_run's named interface) on the robot's load case."""
     sim = Simulator(robot, cycles=1)
     q, v, a, acc = sim.initial_state()
     g = sim.gains
     D = sim.model.data
-    s = robot.sim
+    x0 = StepState(q=q, v=v, a=a, acc=acc)
+    settings = sim.settings._replace(out_every=1)
 
     def go(nsteps):
         t = (np.arange(nsteps) + 1) * sim.h
         QD, DQD, DDQD = sim.desired(t)
         FF = feedforward(sim.model, g, QD)
         t0 = time.perf_counter()
-        out = run(D, q, v, a, acc, sim.h, nsteps, 1, np.ascontiguousarray(QD), np.ascontiguousarray(DQD),
-                  np.ascontiguousarray(DDQD), np.ascontiguousarray(FF), g.kp, g.kd, g.tau_max, sim.presc,
-                  sim.Kt, sim.Ct, sim.am, sim.af, sim.beta, sim.gamma, s.newton_tol, s.max_newton)
+        ref = Reference(q_d=QD, dq_d=DQD, ddq_d=DDQD, tau_ff=FF, prescribed=sim.presc)
+        out = run(D, x0, ref, g.controller(), sim.tangent, settings)
         dt = time.perf_counter() - t0
-        if out[8] != integrate.OK:
-            raise RuntimeError(f"stepper failed with status {out[8]}")
+        if out.status != integrate.OK:
+            raise RuntimeError(f"stepper failed with status {out.status}")
         return dt
 
     go(2)
@@ -118,7 +120,7 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} cores")
     rows = []
     for nl in links:
-        robot = sd.elastic_chain(nl, shapes=shapes)
+        robot = example_robots.elastic_chain(nl, shapes=shapes)
         model = direct.build_model(robot)
         D = model.data
         q, dq, tau = state(model, rng)

@@ -44,7 +44,7 @@ def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -
 
 
 def _chain(n_links: int, *, dynamics: str, prescribed: tuple[int, ...] = (), static_start: bool = True):
-    from .dynamics.subsystem_dynamics import elastic_chain_spec
+    from .example_robots import elastic_chain_spec
     from .robot import parse_robot
 
     spec = elastic_chain_spec(n_links, rigid_base=True, static_start=static_start)
@@ -64,15 +64,15 @@ def _direct() -> None:
 def _recursive() -> None:
     """The recursive stepper alone, on the Simulator's own arrays (two steps from rest): the rest of
     a simulation's path is the direct group's, which may be compiling in parallel."""
+    from .dynamics.solver_interface import Reference, StepState
     from .simulate import Simulator
 
     sim = Simulator(_chain(2, dynamics="recursive"), rate_hz=200.0, cycles=1)
-    D, g, s = sim.model.data, sim.gains, sim.robot.sim
+    D = sim.model.data
     z = np.zeros(D.n)
     des = np.zeros((2, D.nj))
-    sim._stepper()(D, z.copy(), z.copy(), z.copy(), z.copy(), sim.h, 2, sim.substeps, des, des.copy(),
-                   des.copy(), des.copy(), g.kp, g.kd, g.tau_max, sim.presc, sim.Kt, sim.Ct, sim.am, sim.af,
-                   sim.beta, sim.gamma, s.newton_tol, s.max_newton)
+    ref = Reference(q_d=des, dq_d=des, ddq_d=des, tau_ff=des, prescribed=sim.presc)
+    sim._stepper()(D, StepState(q=z, v=z, a=z, acc=z), ref, sim.gains.controller(), sim.tangent, sim.settings)
 
 
 def _prescribed() -> None:
@@ -82,6 +82,7 @@ def _prescribed() -> None:
 
 def _model_functions() -> None:
     from .dynamics import stress, subsystem_dynamics
+    from .dynamics.end_effector import end_effector_pose_series
     from .dynamics.model import build_model, energy, gravity_torques
 
     m = build_model(_chain(2, dynamics="auto"))
@@ -92,6 +93,7 @@ def _model_functions() -> None:
     energy(q, dq, D)
     m.accelerations(q, dq, tau)
     m.end_effector(q)
+    end_effector_pose_series(q[None, :], D)
     gravity_torques(q[:D.nj].copy(), D)
     subsystem_dynamics.accelerations(q, dq, tau, D)
     stress.axial_extension(m, q, dq, dq, 0)

@@ -21,9 +21,11 @@ import numpy as np
 from flexrobot_common.errors import UserError
 
 from . import run_checks
-from .dynamics.control import PDGains, feedforward
+from .dynamics.control import PDGains, feedforward, pd_torque
+from .dynamics.gearbox import gear_torque
 from .dynamics.integrate import NEWTON_FAILED, OK, IntegrationError, genalpha_coefficients, genalpha_run
 from .dynamics.model import build_model, gravity_torques, mass_and_rhs
+from .dynamics.solver_interface import GenAlphaSettings, Reference, StepState, Tangent
 from .dynamics.stress import LOAD_NAMES, root_loads_series, stresses
 
 
@@ -99,6 +101,11 @@ class Simulator:
         self.presc = np.array([j.prescribed for j in robot.joints], dtype=np.bool_)
         self.dynamics = robot.sim.dynamics
         self.Kt, self.Ct = self._tangent()
+        # the steppers' named inputs (dynamics/solver_interface.py), built once by keyword
+        self.tangent = Tangent(K=self.Kt, C=self.Ct)
+        self.settings = GenAlphaSettings(h_s=self.h, out_every=self.substeps, alpha_m=self.am, alpha_f=self.af,
+                                         beta=self.beta, gamma=self.gamma, newton_tol=robot.sim.newton_tol,
+                                         max_newton=robot.sim.max_newton)
         self.t_cycle_s = float(self.traj.t_cycle_s)
         self.t_task_s = self.t_cycle_s * (cycles if cycles is not None else 1)
         self.n_total = None if cycles is None else int(math.ceil(self.t_task_s * self.rate_hz - 1e-9)) + 1
@@ -155,7 +162,8 @@ class Simulator:
         def residual(x):
             q = q0.copy()
             q[free] = x
-            tau = np.clip(self.gains.kp * (q_d - q[:nj]) + ff, -self.gains.tau_max, self.gains.tau_max)
+            tau = pd_torque(q[:nj], zeros[:nj], q_d, zeros[:nj], ff, self.gains.kp, self.gains.kd,
+                            self.gains.tau_max)
             _, rhs = mass_and_rhs(q, zeros, tau, D)
             return rhs[free]
 
@@ -227,8 +235,7 @@ class Simulator:
                 out[0] = x[0]
             qd0, dqd0 = DES[0][0], DES[1][0]
             ff0 = feedforward(self.model, self.gains, qd0[None, :])[0]
-            TAU[0] = np.clip(self.gains.kp * (qd0 - q[:D.nj]) + self.gains.kd * (dqd0 - v[:D.nj]) + ff0,
-                             -self.gains.tau_max, self.gains.tau_max)
+            TAU[0] = pd_torque(q[:D.nj], v[:D.nj], qd0, dqd0, ff0, self.gains.kp, self.gains.kd, self.gains.tau_max)
             self._state = (q, v, a, acc)
             start = 1
         n_new = n_samples - start
@@ -245,12 +252,12 @@ class Simulator:
             for out, x in zip(DES, (QD, DQD, DDQD), strict=True):
                 out[start:] = x[self.substeps - 1::self.substeps]
             FF = feedforward(self.model, self.gains, QD)
-            sim = self.robot.sim
-            out = self._stepper()(D, q, v, a, acc, self.h, ns, self.substeps, np.ascontiguousarray(QD),
-                               np.ascontiguousarray(DQD), np.ascontiguousarray(DDQD), np.ascontiguousarray(FF),
-                               self.gains.kp, self.gains.kd, self.gains.tau_max, self.presc, self.Kt, self.Ct,
-                               self.am, self.af, self.beta, self.gamma, sim.newton_tol, sim.max_newton)
-            Qn, Vn, An, Tn, q, v, a, acc, status, k_fail, worst = out
+            ref = Reference(q_d=QD, dq_d=DQD, ddq_d=DDQD, tau_ff=FF, prescribed=self.presc)
+            out = self._stepper()(D, StepState(q=q, v=v, a=a, acc=acc), ref, self.gains.controller(),
+                                  self.tangent, self.settings)
+            Qn, Vn, An, Tn = out.Q, out.V, out.ACC, out.TAU
+            q, v, a, acc = out.q, out.v, out.a, out.acc
+            status, k_fail, worst = out.status, out.k_fail, out.worst
             if status != OK:
                 t_fail = t_last + (k_fail + 1) * self.h
                 names = self.model.coordinate_names()
@@ -283,7 +290,7 @@ class Simulator:
         loads = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V), np.ascontiguousarray(ACC), D)
         names, sig, tau, mats = stresses(self.robot, loads)
         load_names = [f"{lk.name}.root.{c}" for lk in self.robot.links for c in LOAD_NAMES]
-        tau_gear = D.c * (Q[:, :nj] - Q[:, nj:2 * nj]) + D.d * (V[:, :nj] - V[:, nj:2 * nj])
+        tau_gear = gear_torque(D.c, D.d, Q[:, :nj], Q[:, nj:2 * nj], V[:, :nj], V[:, nj:2 * nj])
         josc = float(np.linalg.norm(err, axis=1).max(initial=0.0))
         return SimResult(
             t_s=t, joint_names=list(m.joint_names),

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from flexrobot_sim import kernels
-from flexrobot_sim.dynamics.subsystem_dynamics import elastic_chain_spec
+from flexrobot_sim.example_robots import elastic_chain_spec
 from flexrobot_sim.robot import load_robot, parse_robot
 from flexrobot_sim.simulate import simulate
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 import flexrobot_sim.simulate as simulate_mod
 from flexrobot_common.errors import UserError
+from flexrobot_sim import example_robots
 from flexrobot_sim.dynamics import subsystem_dynamics as sd
 from flexrobot_sim.dynamics.model import build_model, mass_and_rhs
 from flexrobot_sim.robot import SimSettings, parse_robot
@@ -34,7 +35,7 @@ def chains(draw, n):
     """Robot descriptions of serial chains of n elastic subsystems (and maybe a rigid base joint)
     with random geometry, axes, gears, housings, payload, shape functions (several per direction),
     gravity direction, structural damping, with and without geometric stiffening."""
-    spec = sd.elastic_chain_spec(n, rigid_base=draw(st.booleans()))
+    spec = example_robots.elastic_chain_spec(n, rigid_base=draw(st.booleans()))
     for j in spec["joints"]:
         j["axis"] = draw(_axis)
         j["rpy"] = draw(_vec(-3.1, 3.1))
@@ -175,7 +176,7 @@ def _agree(a, b, n_joint_cols, newton_tol):
 
 
 def test_stepper_matches_direct_stepper_with_a_prescribed_joint(monkeypatch):
-    spec = sd.elastic_chain_spec(3, rigid_base=True)
+    spec = example_robots.elastic_chain_spec(3, rigid_base=True)
     spec["joints"][2]["prescribed"] = True
     spec["simulation"]["newton_tol"] = 1e-15       # converged to round-off: compare the dynamics, not tol
     robot = parse_robot(spec)
@@ -191,7 +192,7 @@ def test_stepper_matches_direct_stepper_with_a_prescribed_joint(monkeypatch):
 
 
 def test_ten_link_chain_five_seconds_with_stresses(monkeypatch):
-    robot = sd.elastic_chain(10, dwell_s=0.6)
+    robot = example_robots.elastic_chain(10, dwell_s=0.6)
     res = _simulate(robot, "recursive", monkeypatch, cycles=2)
     assert res.t_task_s >= 5.0 and res.t_s[-1] >= 5.0
     assert res.q_e.shape[1] == 80 and len(res.stress_point_names) == res.sigma_pa.shape[1] >= 10 * 4
@@ -213,8 +214,8 @@ def test_ten_link_chain_five_seconds_with_stresses(monkeypatch):
 
 
 def test_select_forward_dynamics():
-    one = build_model(sd.elastic_chain(1))
-    many = build_model(sd.elastic_chain(max(sd.CROSSOVER_LINKS, 2)))
+    one = build_model(example_robots.elastic_chain(1))
+    many = build_model(example_robots.elastic_chain(max(sd.CROSSOVER_LINKS, 2)))
     assert sd.select_forward_dynamics(many).name == "recursive"
     assert sd.select_forward_dynamics(one, "direct").name == "direct"
     assert sd.select_forward_dynamics(one, "recursive").genalpha_run is sd.genalpha_run

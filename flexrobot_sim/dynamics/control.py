@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .solver_interface import ControllerGains
+
 
 @dataclass(frozen=True)
 class PDGains:
@@ -19,6 +21,10 @@ class PDGains:
     kd: np.ndarray            # (nj,) N m s / rad
     tau_max: np.ndarray       # (nj,) N m
     gravity_compensation: bool
+
+    def controller(self) -> ControllerGains:
+        """The stepper's named gains (solver_interface.ControllerGains)."""
+        return ControllerGains(kp=self.kp, kd=self.kd, tau_max=self.tau_max)
 
     @classmethod
     def from_robot(cls, robot) -> "PDGains":
@@ -28,11 +34,26 @@ class PDGains:
                    gravity_compensation=bool(robot.gravity_compensation))
 
 
+@njit(cache=True, inline="always")   # tiny, called once per Newton iteration of the steppers
+def pd_torque_into(q_M, dq_M, q_d, dq_d, tau_ff, kp, kd, tau_max, tau):
+    """The PD law of the module doc, the one place it is written: tau[j] for j < tau.size (q_M, dq_M
+    may be longer, e.g. the full q, v whose first nj entries are the motor angles); no temporaries,
+    and a NaN torque stays NaN (like np.clip)."""
+    for j in range(tau.size):
+        t = kp[j] * (q_d[j] - q_M[j]) + kd[j] * (dq_d[j] - dq_M[j]) + tau_ff[j]
+        if t < -tau_max[j]:
+            t = -tau_max[j]
+        if t > tau_max[j]:
+            t = tau_max[j]
+        tau[j] = t
+
+
 @njit(cache=True)
 def pd_torque(q_M, dq_M, q_d, dq_d, tau_ff, kp, kd, tau_max):
     """Saturated PD motor torque (nj,) plus feed-forward (see module doc)."""
-    tau = kp * (q_d - q_M) + kd * (dq_d - dq_M) + tau_ff
-    return np.minimum(np.maximum(tau, -tau_max), tau_max)
+    tau = np.empty(kp.size)
+    pd_torque_into(q_M, dq_M, q_d, dq_d, tau_ff, kp, kd, tau_max, tau)
+    return tau
 
 
 def feedforward(model, gains: PDGains, q_d):

@@ -21,8 +21,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .control import pd_torque
+from .control import pd_torque, pd_torque_into
 from .model import mass_and_rhs
+from .solver_interface import RunResult
 
 OK, NEWTON_FAILED, NOT_FINITE = 0, 1, 2
 
@@ -89,19 +90,6 @@ def lu_solve(LU, piv, b):
 
 
 @njit(cache=True, inline="always")
-def _control_torque_into(q, v, qd, dqd, ff, kp, kd, tau_max, tau):
-    """control.pd_torque of the motor coordinates q[:nj], v[:nj] written into tau (nj,), the
-    same arithmetic without its temporary arrays (a NaN torque stays NaN, like np.maximum)."""
-    for j in range(tau.size):
-        t = kp[j] * (qd[j] - q[j]) + kd[j] * (dqd[j] - v[j]) + ff[j]
-        if t < -tau_max[j]:
-            t = -tau_max[j]
-        if t > tau_max[j]:
-            t = tau_max[j]
-        tau[j] = t
-
-
-@njit(cache=True, inline="always")
 def _stage(qn, vn, an, accn, acc_new, h, am, af, beta, gamma, mask, anew, q, v):
     """The stage of the module doc from the acceleration iterate acc_new: the pseudo-acceleration
     anew (every entry) and q, v at t_{n+1} (entries where mask is True), in place."""
@@ -123,10 +111,9 @@ def _worst(q):
 
 
 @njit(cache=True, inline="always")
-def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
-                  presc, am, af, beta, gamma, tol, maxit):
-    """The generalized-alpha stepper (module doc) of every forward-dynamics path; genalpha_run's
-    arguments and returns, the Newton correction done by `newton`, an @njit function
+def genalpha_loop(newton, W, D, x0, ref, gains, settings):
+    """The generalized-alpha stepper (module doc) of every forward-dynamics path: genalpha_run's
+    named inputs and RunResult, the Newton correction done by `newton`, an @njit function
 
         big = newton(it, q, v, tau, acc, D, W)
 
@@ -134,7 +121,13 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
     iterate `acc` in place (free coordinates only) and returns max |correction| * beta', inf when
     non-finite, or a negative value when the iteration matrix is singular; W: its workspace.
     """
-    n = q0.size
+    h, out_every = settings.h_s, settings.out_every
+    am, af, beta, gamma = settings.alpha_m, settings.alpha_f, settings.beta, settings.gamma
+    tol, maxit = settings.newton_tol, settings.max_newton
+    QD, DQD, DDQD, FF, presc = ref.q_d, ref.dq_d, ref.ddq_d, ref.tau_ff, ref.prescribed
+    kp, kd, tau_max = gains.kp, gains.kd, gains.tau_max
+    nsteps = QD.shape[0]
+    n = x0.q.size
     nj = kp.size
     nout = nsteps // out_every
     Q = np.zeros((nout, n))
@@ -142,10 +135,10 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
     ACC = np.zeros((nout, n))
     TAU = np.zeros((nout, nj))
     # the carried state (q, v, a, acc) and the step's buffers, all updated in place
-    q = q0.copy()
-    v = v0.copy()
-    a = a0.copy()
-    acc = acc0.copy()
+    q = x0.q.copy()
+    v = x0.v.copy()
+    a = x0.a.copy()
+    acc = x0.acc.copy()
     every = np.ones(n, np.bool_)
     free = np.ones(n, np.bool_)
     for j in range(nj):
@@ -175,17 +168,17 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
                     v[nj + j] = DQD[k, j]
                     acc_new[j] = DDQD[k, j]
                     acc_new[nj + j] = DDQD[k, j]
-            _control_torque_into(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, tau)
+            pd_torque_into(q, v, QD[k], DQD[k], FF[k], kp, kd, tau_max, tau)
             big = newton(it, q, v, tau, acc_new, D, W)
             if big < 0.0:                                    # singular iteration matrix
-                return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, 0
+                return RunResult(Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, 0)
             if not (big < 1e30):
-                return Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, _worst(q)
+                return RunResult(Q, V, ACC, TAU, q, v, a, acc, NOT_FINITE, k, _worst(q))
             if big <= tol:
                 converged = True
                 break
         if not converged:
-            return Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, _worst(q)
+            return RunResult(Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, _worst(q))
         # accept: the stage of the converged acc_new (prescribed entries keep q_d, dq_d)
         _stage(qn, vn, a, acc, acc_new, h, am, af, beta, gamma, free, anew, q, v)
         a[:] = anew
@@ -196,7 +189,7 @@ def genalpha_loop(newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
             V[o] = v
             ACC[o] = acc
             TAU[o] = tau
-    return Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0
+    return RunResult(Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0)
 
 
 @njit(cache=True)
@@ -227,17 +220,19 @@ def _direct_newton(it, q, v, tau, acc, D, W):
 
 
 @njit(cache=True)
-def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
-                 presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
-    """Integrate nsteps steps of size h from state (q0, v0, a0 pseudo-acc, acc0 = ddq).
+def genalpha_run(D, x0, ref, gains, tangent, settings):
+    """Integrate ref.q_d.shape[0] steps of size settings.h_s from the state x0 (a StepState: q, v,
+    the pseudo-acceleration a, acc = ddq), direct form M(q) ddq = rhs (model.mass_and_rhs).
 
-    QD, DQD, DDQD, FF: (nsteps, nj) desired joint motion and feed-forward at t0 + (k+1) h.
-    presc: (nj,) bool, joints driven kinematically (q_M = q_A = q_d).  Stores every out_every-th
-    step.  Returns (Q, V, ACC, TAU, q, v, a, acc, status, k_fail, worst) with status OK,
-    NEWTON_FAILED or NOT_FINITE at step k_fail, worst = index of the largest |state| component.
+    Named inputs (solver_interface): ref a Reference (desired motion and feed-forward at
+    t0 + (k+1) h, prescribed joints), gains ControllerGains, tangent the constant Tangent (K, C) of
+    the iteration matrix, settings GenAlphaSettings.  Stores every settings.out_every-th step.
+    Returns a RunResult with status OK, NEWTON_FAILED or NOT_FINITE at step k_fail, worst = index
+    of the largest |state| component.
     """
-    n = q0.size
-    nj = kp.size
+    n = x0.q.size
+    nj = gains.kp.size
+    presc = ref.prescribed
     free = np.ones(n, np.bool_)
     for j in range(nj):
         if presc[j]:
@@ -245,11 +240,11 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
             free[nj + j] = False
     idx = np.nonzero(free)[0]
     nf = idx.size
-    bp = h * h * beta * (1.0 - af) / (1.0 - am)
-    gp = h * gamma * (1.0 - af) / (1.0 - am)
-    W = (idx, np.zeros((nf, nf)), np.zeros(nf, np.int64), np.zeros(nf), Kt, Ct, gp, bp)
-    return genalpha_loop(_direct_newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF,
-                         kp, kd, tau_max, presc, am, af, beta, gamma, tol, maxit)
+    h, am, af = settings.h_s, settings.alpha_m, settings.alpha_f
+    bp = h * h * settings.beta * (1.0 - af) / (1.0 - am)
+    gp = h * settings.gamma * (1.0 - af) / (1.0 - am)
+    W = (idx, np.zeros((nf, nf)), np.zeros(nf, np.int64), np.zeros(nf), tangent.K, tangent.C, gp, bp)
+    return genalpha_loop(_direct_newton, W, D, x0, ref, gains, settings)
 
 
 @njit(cache=True)

@@ -283,6 +283,28 @@ def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi,
         o_JR[2, col0 + i] += A0[2, 0] * t0 + A0[2, 1] * t1 + A0[2, 2] * t2
 
 
+class ChainPass(NamedTuple):
+    """chain()'s result: per body b (housings, Gauss slices of every link, payload, in chain order)
+    and per link lk; z = (q_A, q_e) the mechanical coordinates (nz columns)."""
+
+    m: np.ndarray             # (nb,) body mass [kg]
+    I: np.ndarray             # (nb, 3, 3) world inertia about the COG [kg m^2]
+    L: np.ndarray             # (nb, 3, 3) factor with I = L L^T
+    r: np.ndarray             # (nb, 3) COG position [m]
+    w: np.ndarray             # (nb, 3) angular velocity [rad/s]
+    JT: np.ndarray            # (nb, 3, nz) J_T = dr/dz
+    JR: np.ndarray            # (nb, 3, nz) J_R = d omega / d dz
+    aT: np.ndarray            # (nb, 3) bias acceleration dJ_T/dt dz [m/s^2]
+    aR: np.ndarray            # (nb, 3) bias angular acceleration dJ_R/dt dz [rad/s^2]
+    ncol_A: np.ndarray        # (nb,) the body depends on the columns 0 .. ncol_A-1 of z (q_A) ...
+    ncol_E: np.ndarray        # (nb,) ... and nj .. nj + ncol_E - 1 (q_e) only
+    first: np.ndarray         # (nl,) first body of each link
+    root_r: np.ndarray        # (nl, 3) link root position [m]
+    root_A: np.ndarray        # (nl, 3, 3) link root orientation (world from root frame)
+    ee_r: np.ndarray          # (3,) end-effector point [m]
+    ee_A: np.ndarray          # (3, 3) the last tip frame (the end-effector frame)
+
+
 @njit(cache=True)
 def n_bodies(D):
     return D.nj + int(D.l_np.sum()) + 1
@@ -292,7 +314,7 @@ def n_bodies(D):
 def chain(q, dq, D):
     """Forward pass over the chain at state (q, dq) = ((q_M, q_A, q_e), ...).
 
-    Returns (m, I, L, r, w, JT, JR, aT, aR, ncolA, ncolE, first_body_of_link, root_r, root_A, ee_r, ee_A):
+    Returns a ChainPass (m, I, L, r, w, JT, JR, aT, aR, ncol_A, ncol_E, first, root_r, root_A, ee_r, ee_A):
     per body b: mass m[b], world inertia I[b] (about its COG) and a factor L[b] with I = L L^T,
     COG position r[b], angular velocity
     w[b], Jacobians JT[b], JR[b] (3, nz) and bias accelerations aT[b], aR[b]; the body depends on the
@@ -419,7 +441,7 @@ def chain(q, dq, D):
     ncA[ib] = nj
     ncE[ib] = e_end
     ee_r = r + A @ D.ee_off
-    return bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, A.copy()
+    return ChainPass(bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, A.copy())
 
 
 class CentreLine(NamedTuple):
@@ -447,7 +469,8 @@ def _link_tips(D, root_r, root_A, qe_all):
 def centre_line(q, D) -> CentreLine:
     """The CentreLine of the robot at q = (q_M, q_A, q_e) (ModelData D)."""
     nj = D.nj
-    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, np.zeros_like(q), D)
+    c = chain(q, np.zeros_like(q), D)
+    br, first, root_r, root_A, ee_r = c.r, c.first, c.root_r, c.root_A, c.ee_r
     tips = _link_tips(D, root_r, root_A, q[2 * nj:])
     links = [np.vstack([root_r[lk], br[first[lk]:first[lk] + D.l_np[lk]], tips[lk]]) for lk in range(D.l_L.size)]
     # housings are the first body of each joint in chain order (joint j's housing precedes its link)

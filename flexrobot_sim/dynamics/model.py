@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .gearbox import gear_torque
 from .kinematics import (
     _rigid_gravity_torques_into,
     chain,
@@ -34,6 +35,52 @@ from .kinematics import (
     rigid_gravity_workspace,
 )
 from .link import LinkTables, build_link_tables
+
+# Model data glossary (issue 15): every ModelData field, (symbol, meaning, unit, paper equation or
+# section).  Frames: "joint frame" = the frame of joint j after its rotation q_A,j; "tip frame" = the
+# deformed tip frame of the link before (the world frame for j = 0); E = the largest ne of a link,
+# P = the largest slice count.  Per-link tables are zero-padded to E and P.  README "Model data
+# glossary" prints the same table (test/test_chain_walk.py checks they agree).
+GLOSSARY = {
+    "nj": ("n_j", "number of joints (motor-gearbox units)", "-", "sec. 2"),
+    "nz": ("n_z", "mechanical coordinates z = (q_A, q_e): nj + ne", "-", "sec. 2"),
+    "n": ("n", "all coordinates q = (q_M, q_A, q_e): 2 nj + ne", "-", "sec. 2"),
+    "j_off": ("r_j", "(nj, 3) joint position in the previous tip frame", "m", "Fig. 3"),
+    "j_R": ("R_j", "(nj, 3, 3) fixed rotation of the joint frame before q_A,j", "-", "Fig. 3"),
+    "j_axis": ("u_j", "(nj, 3) unit joint axis in the turned joint frame", "-", "Fig. 3"),
+    "j_link": ("-", "(nj,) index of the link joint j carries, -1 for none", "-", "-"),
+    "h_m": ("m_H", "(nj,) housing mass", "kg", "sec. 2.1"),
+    "h_c": ("c_H", "(nj, 3) housing COG in the joint frame", "m", "sec. 2.1"),
+    "h_I": ("I_H", "(nj, 3, 3) housing inertia about its COG, joint frame", "kg m^2", "sec. 2.1"),
+    "h_L": ("L_H", "(nj, 3, 3) factor with I_H = L_H L_H^T (mass matrix as B^T B)", "kg^0.5 m", "-"),
+    "l_off": ("r_L", "(nl, 3) link root (clamp) in the joint frame", "m", "Fig. 1"),
+    "l_e0": ("-", "(nl,) index of the link's first Ritz coordinate within q_e", "-", "eq. (1)"),
+    "l_ne": ("n_e", "(nl,) Ritz coordinates of the link, ordered (q_v, q_w, q_theta)", "-", "eq. (1)"),
+    "l_np": ("-", "(nl,) Gauss slices of the link", "-", "sec. 2.2"),
+    "l_L": ("L", "(nl,) link length", "m", "Fig. 1"),
+    "l_xi": ("xi_k", "(nl, P) slice stations along the link", "m", "sec. 2.2"),
+    "l_m": ("m_k", "(nl, P) slice masses rho A w_k", "kg", "sec. 2.2"),
+    "l_I": ("I_k", "(nl, P, 3) slice principal inertias (x, y, z) in the slice frame", "kg m^2", "sec. 2.2"),
+    "l_G": ("G_k", "(nl, P, 2, E) slice displacement (v, w) = G_k q_e", "m per unit q_e", "eq. (1)"),
+    "l_Phi": ("Phi_k", "(nl, P, 3, E) slice rotation (theta, -w', v') = Phi_k q_e", "rad per unit q_e",
+              "eq. (1)"),
+    "l_H": ("H_k", "(nl, P, E, E) foreshortening, axial shift u = -1/2 q_e^T H_k q_e", "1/m", "eq. (1)"),
+    "t_G": ("G_t", "(nl, 2, E) G at the tip xi = L", "m per unit q_e", "eq. (1)"),
+    "t_Phi": ("Phi_t", "(nl, 3, E) Phi at the tip (the next joint turns with it)", "rad per unit q_e",
+              "eq. (1)"),
+    "t_H": ("H_t", "(nl, E, E) H at the tip", "1/m", "eq. (1)"),
+    "p_m": ("m_P", "payload mass", "kg", "sec. 2"),
+    "p_c": ("c_P", "(3,) payload COG in the last tip frame", "m", "sec. 2"),
+    "p_I": ("I_P", "(3, 3) payload inertia about its COG, last tip frame", "kg m^2", "sec. 2"),
+    "p_L": ("L_P", "(3, 3) factor with I_P = L_P L_P^T", "kg^0.5 m", "-"),
+    "ee_off": ("p_ee", "(3,) end-effector point in the last tip frame", "m", "sec. 3.3"),
+    "g": ("g", "(3,) gravity in the world frame", "m/s^2", "-"),
+    "c": ("c", "(nj,) gear stiffness", "N m/rad", "sec. 2.1"),
+    "d": ("d", "(nj,) gear damping", "N m s/rad", "sec. 2.1"),
+    "rotor": ("J_M i_G^2", "(nj,) rotor inertia referred to the output side", "kg m^2", "sec. 2.1"),
+    "K_el": ("K_el", "(ne, ne) block-diagonal link stiffness matrix", "N/m, N m/rad", "eq. (2)"),
+    "D_el": ("D_el", "(ne, ne) link damping beta K_el (stiffness-proportional)", "N s/m", "sec. 2.2"),
+}
 
 ModelData = namedtuple("ModelData", [
     "nj", "nz", "n", "j_off", "j_R", "j_axis", "j_link", "h_m", "h_c", "h_I", "h_L",
@@ -196,7 +243,8 @@ def mechanical_mass_and_bias(q, dq, D):
     """
     nj = D.nj
     nz = D.nz
-    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, dq, D)
+    c = chain(q, dq, D)
+    bm, bI, bL, bw, bJT, bJR, baT, baR, ncA, ncE = c.m, c.I, c.L, c.w, c.JT, c.JR, c.aT, c.aR, c.ncol_A, c.ncol_E
     nb = bm.size
     B = np.zeros((6 * nb, nz))
     h = np.zeros(nz)
@@ -238,7 +286,7 @@ def mass_and_rhs(q, dq, tau_motor, D):
     M[nj:, nj:] = Mz
     qM = q[:nj]
     qA = q[nj:2 * nj]
-    tau_g = D.c * (qM - qA) + D.d * (dq[:nj] - dq[nj:2 * nj])
+    tau_g = gear_torque(D.c, D.d, qM, qA, dq[:nj], dq[nj:2 * nj])
     rhs[:nj] = tau_motor - tau_g
     rhs[nj:2 * nj] = tau_g - hz[:nj]
     qe = np.ascontiguousarray(q[2 * nj:])
@@ -259,7 +307,8 @@ def energy(q, dq, D):
     nj = D.nj
     M, _ = mass_and_rhs(q, np.zeros(q.size), np.zeros(nj), D)
     T = 0.5 * np.dot(np.ascontiguousarray(dq), M @ np.ascontiguousarray(dq))
-    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, dq, D)
+    c = chain(q, dq, D)
+    bm, br = c.m, c.r
     V = 0.0
     for b in range(bm.size):
         V -= bm[b] * (D.g @ br[b])

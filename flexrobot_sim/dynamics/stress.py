@@ -84,7 +84,8 @@ def root_loads_series(Q, V, ACC, D):
 @njit(cache=True)
 def _axial_extension_one(q, v, acc, D, lk):
     nj = D.nj
-    bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A = chain(q, v, D)
+    c = chain(q, v, D)
+    bm, bJT, baT, first, root_A = c.m, c.JT, c.aT, c.first, c.root_A
     ddz = np.ascontiguousarray(acc[nj:])
     A0 = root_A[lk]
     total = 0.0

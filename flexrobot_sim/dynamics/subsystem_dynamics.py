@@ -48,6 +48,7 @@ from flexrobot_common.errors import UserError
 
 from . import integrate
 from . import model as direct_model
+from .gearbox import gear_torque
 from .kinematics import _link_point, _matmul3, _matvec, _rot_axis_into
 
 CHOICES = ("auto", "direct", "recursive")
@@ -250,7 +251,7 @@ def _generalized_forces_into(q, dq, tau_motor, D, Q):
     """generalized_forces written into Q (every entry)."""
     nj = D.nj
     for j in range(nj):
-        tg = D.c[j] * (q[j] - q[nj + j]) + D.d[j] * (dq[j] - dq[nj + j])
+        tg = gear_torque(D.c[j], D.d[j], q[j], q[nj + j], dq[j], dq[nj + j])
         Q[j] = tau_motor[j] - tg
         Q[nj + j] = tg
     base = 2 * nj
@@ -334,15 +335,17 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     return y
 
 
-@njit(cache=True)
-def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
-    """subsystem_solve with the Ritz block S_el = ce D_el + ke K_el given (constant over a run), the
-    workspace W (a RecursionWork) and the result written into y (n,)."""
+# The three steps of the recursion (module doc), each over the model data D and the workspace W;
+# inlined into _subsystem_solve_into (called once each: no compile time repeated, no call overhead)
+@njit(cache=True, inline="always")
+def _local_blocks(q, dq, D, Q, S_el, W):
+    """Step 1: forward kinematics pass; frame offsets doff, joint axes ax, bias zj of every joint
+    frame and the local blocks Mrr, Mre, Mee, br, be, the tip maps Pt, zt, dtip of every subsystem;
+    the payload enters as the articulated inertia Pend, bend beyond the last subsystem."""
     nj = D.nj
     g = D.g
     Mrr, Mre, Mee, br, be, Pt, zt = W.Mrr, W.Mre, W.Mee, W.br, W.be, W.Pt, W.zt
     dtip, doff, zj, ax, Pend, bend = W.dtip, W.doff, W.zj, W.ax, W.Pend, W.bend
-    Kc, Ph, bh, Dj, Qt = W.Kc, W.Ph, W.bh, W.Dj, W.Qt
     # the accumulated blocks start from zero; every other array is written before it is read
     Mrr[:] = 0.0
     Mre[:] = 0.0
@@ -351,9 +354,7 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     be[:] = 0.0
     Pend[:] = 0.0
     bend[:] = 0.0
-    fail = False
 
-    # --- 1. kinematics and the local blocks
     S, JT, JR, dumJ, zero3, qv, dqv, MP = W.S, W.JT, W.JR, W.dumJ, W.zero3, W.qv, W.dqv, W.MP
     tmp, Ib, Ab, Aj, Rq = W.m33[0], W.m33[1], W.m33[2], W.m33[3], W.m33[4]
     ob_r, ob_w, ob_aT, ob_aR, u, c, zT, lv, root, aT0, w = (W.v3[0], W.v3[1], W.v3[2], W.v3[3], W.v3[4],
@@ -455,7 +456,17 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     _centripetal(w, c, zT)
     _add_body(D.p_m, c, Ib, w, zT, zero3, g, Pend[nj - 1], bend[nj - 1])
 
-    # --- 2. backward pass: condense each subsystem onto its parent
+
+
+@njit(cache=True, inline="always")
+def _backward_condense(D, Q, m_M, s_MA, s_AA, presc, y_p, W):
+    """Step 2: backward pass, condensing each subsystem onto its parent (Ph, bh at O_j, Kc, the
+    joint pivots Dj and forces Qt); returns True when a pivot is not positive (no solution)."""
+    nj = D.nj
+    Mrr, Mre, Mee, br, be, Pt, zt = W.Mrr, W.Mre, W.Mee, W.br, W.be, W.Pt, W.zt
+    dtip, doff, zj, ax, Pend, bend = W.dtip, W.doff, W.zj, W.ax, W.Pend, W.bend
+    Kc, Ph, bh, Dj, Qt = W.Kc, W.Ph, W.bh, W.Dj, W.Qt
+    fail = False
     PP, Pa, PX = W.PP, W.Pa, W.PX
     fb, ba, Ps, Pc = W.v6[0], W.v6[1], W.v6[2], W.v6[3]
     for j in range(nj - 1, -1, -1):
@@ -550,7 +561,15 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
             _shift_inertia_add(Pa, doff[j], Pend[j - 1], PX)
             _shift_force_add(ba, doff[j], bend[j - 1])
 
-    # --- 3. forward pass: accelerations
+    return fail
+
+
+@njit(cache=True, inline="always")
+def _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y):
+    """Step 3: forward pass, the accelerations ddq_A, ddq_M, ddq_e subsystem by subsystem into y."""
+    nj = D.nj
+    Pt, zt, dtip, doff, zj, ax = W.Pt, W.zt, W.dtip, W.doff, W.zj, W.ax
+    Kc, Ph, bh, Dj, Qt = W.Kc, W.Ph, W.bh, W.Dj, W.Qt
     Ap, Ao = W.v6[4], W.v6[5]
     Ap[:] = 0.0
     for j in range(nj):
@@ -590,6 +609,15 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
                     Ap[a] += Pt[j, a, i] * ye
         else:
             Ap[:] = Ao
+
+
+@njit(cache=True)
+def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
+    """subsystem_solve with the Ritz block S_el = ce D_el + ke K_el given (constant over a run), the
+    workspace W (a RecursionWork) and the result written into y (n,)."""
+    _local_blocks(q, dq, D, Q, S_el, W)
+    fail = _backward_condense(D, Q, m_M, s_MA, s_AA, presc, y_p, W)
+    _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y)
     if fail:
         y[:] = np.nan
 
@@ -637,21 +665,22 @@ def _recursive_newton(it, q, v, tau, acc_new, D, W):
 
 
 @njit(cache=True)
-def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, kp, kd, tau_max,
-                 presc, Kt, Ct, am, af, beta, gamma, tol, maxit):
+def genalpha_run(D, x0, ref, gains, tangent, settings):
     """integrate.genalpha_run with each Newton iteration done by the O(n) recursion.
 
-    Same arguments, returns and status codes (the same stepper, integrate.genalpha_loop).  The
+    Same named inputs, RunResult and status codes (the same stepper, integrate.genalpha_loop).  The
     Newton correction dx of the acceleration solves (M + gamma' C + beta' K) dx = rhs - M a with
-    C, K the constant gear/PD/K_el/D_el tangent (built here from D, kp, kd: the same matrices as
-    the simulator's Kt, Ct, which are therefore unused); since that matrix is M plus
+    C, K the constant gear/PD/K_el/D_el tangent (built here from D and the gains: the same matrices
+    as the simulator's Tangent, which is therefore unused); since that matrix is M plus
     subsystem-local blocks, y = a + dx solves (M + gamma' C + beta' K) y = Q - h + (gamma' C +
     beta' K) a, one `subsystem_solve` (M at the current iterate, so no factorisation is kept
     between iterations).
     """
+    kp, kd = gains.kp, gains.kd
     nj = kp.size
-    bp = h * h * beta * (1.0 - af) / (1.0 - am)
-    gp = h * gamma * (1.0 - af) / (1.0 - am)
+    h, am, af = settings.h_s, settings.alpha_m, settings.alpha_f
+    bp = h * h * settings.beta * (1.0 - af) / (1.0 - am)
+    gp = h * settings.gamma * (1.0 - af) / (1.0 - am)
     sMMx = np.zeros(nj)         # shift on q_M (rotor excluded)
     sMA = np.zeros(nj)
     sAA = np.zeros(nj)
@@ -663,9 +692,8 @@ def genalpha_run(D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD, DDQD, FF, k
         mM[j] = D.rotor[j] + sMMx[j]
     n = D.n
     S_el = gp * D.D_el + bp * D.K_el         # the Ritz part of gamma' C + beta' K, constant
-    W = (sMMx, sMA, sAA, mM, S_el, presc, bp, recursion_workspace(D), np.zeros(n), np.zeros(n))
-    return integrate.genalpha_loop(_recursive_newton, W, D, q0, v0, a0, acc0, h, nsteps, out_every, QD, DQD,
-                                   DDQD, FF, kp, kd, tau_max, presc, am, af, beta, gamma, tol, maxit)
+    W = (sMMx, sMA, sAA, mM, S_el, ref.prescribed, bp, recursion_workspace(D), np.zeros(n), np.zeros(n))
+    return integrate.genalpha_loop(_recursive_newton, W, D, x0, ref, gains, settings)
 
 
 # ----------------------------------------------------------------------------- selection
@@ -693,53 +721,3 @@ def select_forward_dynamics(model, choice: str = "auto") -> ForwardDynamics:
     if choice == "direct":
         return ForwardDynamics("direct", direct_model.accelerations, integrate.genalpha_run)
     return ForwardDynamics("recursive", accelerations, genalpha_run)
-
-
-# ----------------------------------------------------------------------------- n-link chains
-def elastic_chain_spec(n_links: int, *, length_m: float = 0.15, shapes=(3, 3, 2), kind: str = "poly",
-                       section: dict | None = None, material: str = "S355", rigid_base: bool = False,
-                       move_rad: float = 0.3, dwell_s: float = 0.5, static_start: bool = False) -> dict:
-    """Robot description (the mapping robot.parse_robot reads) of a serial chain of n_links
-    subsystems, each a motor-gearbox unit carrying an elastic link; joint axes alternate between
-    the vertical z (yaw) and the horizontal -y (pitch), so the chain bends out of every plane.
-    rigid_base: an extra first joint about z without a link (like the default robot's base).
-    Load case: all joints move by move_rad and back (double-S, PD control, gravity compensation).
-    static_start: start from the static equilibrium (simulate.py's root finder) instead of the
-    undeformed pose (off by default: that root finder stalls on these stiff short links)."""
-    if n_links < 1:
-        raise ValueError("n_links must be >= 1")
-    sec = section or {"profile": "hollow_square", "a": 0.04, "t": 0.003}
-    n_v, n_w, n_t = shapes
-    joints = []
-    if rigid_base:
-        joints.append(dict(name="base", offset=[0.0, 0.0, 0.0], axis=[0.0, 0.0, 1.0],
-                           gearbox=dict(ratio=100.0, stiffness=3.0e4, damping=15.0, rotor_inertia=1.2e-4,
-                                        torque_max=2000.0),
-                           housing=dict(mass=4.0, cog=[0.0, 0.0, 0.1], inertia=[0.02, 0.02, 0.01]),
-                           control=dict(kp=4000.0, kd=150.0)))
-    links = []
-    for i in range(n_links):
-        axis = [0.0, 0.0, 1.0] if i % 2 == 0 else [0.0, -1.0, 0.0]
-        joints.append(dict(name=f"j{i + 1}", offset=[0.0, 0.0, 0.0 if i or not rigid_base else 0.2], axis=axis,
-                           gearbox=dict(ratio=100.0, stiffness=3.0e4, damping=10.0, rotor_inertia=1.0e-4,
-                                        torque_max=2000.0),
-                           housing=dict(mass=0.3, cog=[0.01, 0.0, 0.0], inertia=[5e-4, 5e-4, 5e-4]),
-                           control=dict(kp=5000.0, kd=200.0)))
-        links.append(dict(joint=len(joints), length=length_m, offset=[0.02, 0.0, 0.0], material=material,
-                          section=dict(sec), shape_functions=dict(kind=kind, v=n_v, w=n_w, theta=n_t)))
-    nj = len(joints)
-    start = [0.2 * (-1) ** i for i in range(nj)]
-    return dict(
-        name=f"elastic-chain-{n_links}", gravity=[0.0, 0.0, -9.81], joints=joints, links=links,
-        payload=dict(mass=0.2, cog=[0.02, 0.0, 0.0], inertia=[1e-4, 1e-4, 1e-4]),
-        end_effector=dict(offset=[0.03, 0.0, 0.0]), control=dict(gravity_compensation=True),
-        trajectory=dict(waypoints=[start, [s + move_rad for s in start]], v_max=[1.0] * nj, a_max=[4.0] * nj,
-                        j_max=[40.0] * nj, dwell=dwell_s, cycles=1),
-        simulation=dict(structural_damping=0.01, static_start=static_start))
-
-
-def elastic_chain(n_links: int, **kw):
-    """The Robot of elastic_chain_spec(n_links, **kw)."""
-    from ..robot import parse_robot
-
-    return parse_robot(elastic_chain_spec(n_links, **kw))
