@@ -33,7 +33,7 @@ EE_CHANNELS = (
     "actual.x", "actual.y", "actual.z",
     "error.x", "error.y", "error.z", "error.norm",
 )
-FATIGUE_SUFFIXES = ("damage", "critical_angle_rad", "lifetime_s", "t_task_s", "cycles")
+FATIGUE_SUFFIXES = ("damage", "critical_angle_rad", "lifetime_s", "t_task_s", "cycles", "utilisation")
 LIFETIME_CHANNELS = ("consumed_fraction", "remaining_life_s", "service_time_s", "damage_max")
 
 # Every topic sim_node publishes, with its ROS type: what the recorder records by default.

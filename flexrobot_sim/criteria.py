@@ -129,11 +129,26 @@ def J_osc_rot_max(angle_rad) -> float:
     return float(np.max(np.asarray(angle_rad, dtype=float), initial=0.0))
 
 
+# Sum of squares in blocks of fixed global sample index: a streamed run (any chunking) and the whole
+# run add exactly the same numbers in the same order, so their J_osc_rms agree to the last bit.
+RMS_BLOCK = 4096
+
+
+def _squared_norms(err_m) -> np.ndarray:
+    err = np.asarray(err_m, dtype=float).reshape(-1, 3)
+    return np.einsum("ni,ni->n", err, err)
+
+
+def _block_sums(sq) -> list[float]:
+    """Sums of consecutive RMS_BLOCK-sample blocks of sq (the last one may be short)."""
+    return [float(np.sum(sq[i:i + RMS_BLOCK])) for i in range(0, sq.size, RMS_BLOCK)]
+
+
 def J_osc_rms(err_m) -> float:
     """sqrt(mean_t |Delta r_E(t)|^2) (m): the error's whole time evolution (paper sec. 3.2) on the
     uniform sample grid."""
-    err = np.asarray(err_m, dtype=float).reshape(-1, 3)
-    return float(np.sqrt(np.mean(np.einsum("ni,ni->n", err, err)))) if err.shape[0] else 0.0
+    sq = _squared_norms(err_m)
+    return math.sqrt(math.fsum(_block_sums(sq)) / sq.size) if sq.size else 0.0
 
 
 def J_elastic(ee_actual_m, ee_rigid_m) -> float:
@@ -240,8 +255,10 @@ class CriteriaAccumulator:
         self.windows = np.asarray(windows, dtype=float).reshape(-1, 2)
         self.rest_m = None if rest_m is None else np.asarray(rest_m, dtype=float).reshape(-1, 3)
         self.settle_tol_m = check_settle_tol(settle_tol_m)
-        self.pos = self.rot = self.el = self.sq = 0.0
+        self.pos = self.rot = self.el = 0.0
         self.n = 0
+        self._sq_blocks: list[float] = []               # sums of the completed RMS_BLOCK blocks
+        self._sq_open = np.empty(0)                     # squared norms of the block still open
         self.residual = self.t_settle = 0.0
         self.bound = False
         self._next = 0                                  # first dwell not yet evaluated
@@ -257,7 +274,10 @@ class CriteriaAccumulator:
         self.rot = max(self.rot, J_osc_rot_max(rot_error_rad))
         if np.size(ee_elastic_m):
             self.el = max(self.el, J_elastic(ee_elastic_m, np.zeros((1, 3))))
-        self.sq += float(np.einsum("ni,ni->", err, err))
+        open_sq = np.concatenate([self._sq_open, _squared_norms(err)])
+        n_full = open_sq.size - open_sq.size % RMS_BLOCK
+        self._sq_blocks += _block_sums(open_sq[:n_full])
+        self._sq_open = open_sq[n_full:]
         self.n += t.size
         inside = np.zeros(t.size, dtype=bool)
         for m in window_masks(t, self.windows[self._next:]):
@@ -289,7 +309,8 @@ class CriteriaAccumulator:
         for i in range(self._next, len(self.windows)):
             self._evaluate(i)
         out = Criteria(J_osc_pos_max=self.pos, J_osc_rot_max=self.rot,
-                       J_osc_rms=float(np.sqrt(self.sq / self.n)) if self.n else 0.0, J_residual=self.residual,
+                       J_osc_rms=(math.sqrt(math.fsum(self._sq_blocks + _block_sums(self._sq_open)) / self.n)
+                                  if self.n else 0.0), J_residual=self.residual,
                        t_settle=self.t_settle, J_elastic=self.el, settle_tol_m=self.settle_tol_m,
                        t_settle_bound=self.bound, dwell_windows_s=_window_tuple(self.windows))
         self.residual, self.t_settle, self.bound = res, ts, bound

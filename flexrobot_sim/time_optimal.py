@@ -35,7 +35,7 @@ from scipy.interpolate import PPoly
 from flexrobot_common.errors import UserError
 
 from .dynamics.model import build_model, gravity_torques_series, mass_and_rhs
-from .trajectory import _as_finite, _per_joint, _validate_waypoints
+from .trajectory import WaypointCycle, _as_finite, _per_joint, _validate_waypoints
 
 DEFAULT_SMOOTHING_S = 0.05      # moving-average length: shorter than the double-S jerk phase of the default robot
 DEFAULT_GRID = 100              # TOPP-RA grid points per move: duration within 4e-4 of a 400-point grid (benchmark)
@@ -225,7 +225,7 @@ def _move_torques(model, q0, dq, prof: MoveProfile, n: int = CHECK_SAMPLES) -> n
 
 # ----------------------------------------------------------------------------- the cyclic trajectory
 @dataclass
-class TimeOptimalTrajectory:
+class TimeOptimalTrajectory(WaypointCycle):
     """Cyclic pick-and-place trajectory with time-optimal moves; same interface as trajectory.Trajectory.
 
     Move k goes from waypoints_rad[k] to waypoints_rad[(k + 1) % K] during
@@ -243,28 +243,8 @@ class TimeOptimalTrajectory:
     moves: list[MoveProfile]
     kind: str = "time_optimal"
 
-    @property
-    def n_joints(self) -> int:
-        return self.waypoints_rad.shape[1]
-
-    @property
-    def deltas_rad(self) -> np.ndarray:
-        return np.roll(self.waypoints_rad, -1, axis=0) - self.waypoints_rad
-
-    @property
-    def cycle_end_s(self) -> list[float]:
-        return [(c + 1) * self.t_cycle_s for c in range(self.cycles)]
-
-    def _local(self, t_s):
-        t = np.asarray(t_s, dtype=float)
-        tc = np.clip(t, 0.0, self.t_task_s)
-        tm = tc - np.floor(tc / self.t_cycle_s) * self.t_cycle_s
-        tm = np.where(tc >= self.t_task_s, 0.0, tm)
-        k = np.clip(np.searchsorted(self.segment_start_s, tm, side="right") - 1, 0, len(self.moves) - 1)
-        return t, k, tm - self.segment_start_s[k]
-
     def _path(self, t_s):
-        t, k, u = self._local(t_s)
+        t, k, u = self.local_time(t_s)
         out = [np.zeros(t.shape) for _ in range(4)]
         for m, prof in enumerate(self.moves):
             sel = k == m

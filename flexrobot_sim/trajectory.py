@@ -132,8 +132,36 @@ def _validate_waypoints(waypoints_rad, where: str) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the trajectory
+class WaypointCycle:
+    """What every waypoint load case shares (double-S and time-optimal): move k goes from
+    waypoints_rad[k] to waypoints_rad[(k + 1) % K] starting at segment_start_s[k] of each cycle,
+    then dwells; outside [0, t_task_s] the robot rests at waypoints_rad[0]."""
+
+    @property
+    def n_joints(self) -> int:
+        return self.waypoints_rad.shape[1]
+
+    @property
+    def deltas_rad(self) -> np.ndarray:
+        """(K, nj) joint displacement of each move."""
+        return np.roll(self.waypoints_rad, -1, axis=0) - self.waypoints_rad
+
+    @property
+    def cycle_end_s(self) -> list[float]:
+        return [(c + 1) * self.t_cycle_s for c in range(self.cycles)]
+
+    def local_time(self, t_s):
+        """(t, k, u) for times t_s (any shape): the move k of each time and the time u since its start."""
+        t = np.asarray(t_s, dtype=float)
+        tc = np.clip(t, 0.0, self.t_task_s)
+        tm = tc - np.floor(tc / self.t_cycle_s) * self.t_cycle_s
+        tm = np.where(tc >= self.t_task_s, 0.0, tm)  # the task ends at rest at q_0, like a cycle start
+        k = np.clip(np.searchsorted(self.segment_start_s, tm, side="right") - 1, 0, len(self.segment_start_s) - 1)
+        return t, k, tm - self.segment_start_s[k]
+
+
 @dataclass
-class Trajectory:
+class Trajectory(WaypointCycle):
     """Cyclic pick-and-place trajectory; build it with `plan_pick_and_place`.
 
     Move k goes from waypoints_rad[k] to waypoints_rad[(k + 1) % K] during
@@ -151,39 +179,18 @@ class Trajectory:
     phases_s: np.ndarray  # (K, 3) unit-distance double-S (T_j, T_a, T_v) per move
     path_jerk: np.ndarray  # (K,) unit-distance jerk J of each move (1/s^3)
 
-    @property
-    def n_joints(self) -> int:
-        return self.waypoints_rad.shape[1]
-
-    @property
-    def deltas_rad(self) -> np.ndarray:
-        """(K, nj) joint displacement of each move."""
-        return np.roll(self.waypoints_rad, -1, axis=0) - self.waypoints_rad
-
-    @property
-    def cycle_end_s(self) -> list[float]:
-        return [(c + 1) * self.t_cycle_s for c in range(self.cycles)]
-
     def sample(self, t_s):
         """Desired joint position, velocity, acceleration at times t_s (any shape S): each S + (nj,)."""
-        t = np.asarray(t_s, dtype=float)
-        tc = np.clip(t, 0.0, self.t_task_s)
-        tm = tc - np.floor(tc / self.t_cycle_s) * self.t_cycle_s
-        tm = np.where(tc >= self.t_task_s, 0.0, tm)  # the task ends at rest at q_0, like a cycle start
-        k = np.clip(np.searchsorted(self.segment_start_s, tm, side="right") - 1, 0, len(self.dwell_s) - 1)
+        _, k, u = self.local_time(t_s)
         tj, ta, tv = (self.phases_s[k, i] for i in range(3))
-        s, sd, sdd = _double_s_eval(tm - self.segment_start_s[k], tj, ta, tv, self.path_jerk[k])
+        s, sd, sdd = _double_s_eval(u, tj, ta, tv, self.path_jerk[k])
         d = self.deltas_rad[k]
         return (self.waypoints_rad[k] + d * s[..., None], d * sd[..., None], d * sdd[..., None])
 
     def jerk(self, t_s):
         """Desired joint jerk (piecewise constant; at a phase switch the value after it is returned)."""
-        t = np.asarray(t_s, dtype=float)
-        tc = np.clip(t, 0.0, self.t_task_s)
-        tm = np.where(tc >= self.t_task_s, 0.0, tc - np.floor(tc / self.t_cycle_s) * self.t_cycle_s)
-        k = np.clip(np.searchsorted(self.segment_start_s, tm, side="right") - 1, 0, len(self.dwell_s) - 1)
+        t, k, u = self.local_time(t_s)
         tj, ta, tv = (self.phases_s[k, i] for i in range(3))
-        u = tm - self.segment_start_s[k]
         T = 2 * ta + tv
         sign = np.select([u < tj, u < ta - tj, u < ta, u < ta + tv, u < ta + tv + tj, u < T - tj, u < T],
                          [1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0], 0.0)

@@ -24,7 +24,7 @@ from flexrobot_sim.simulate import concat_results, simulate, stream, with_criter
 from flexrobot_sim.streams import SimStreamEncoder
 from flexrobot_sim.study.pareto import pareto_mask
 from flexrobot_sim.study.results import assemble, read_csv
-from flexrobot_sim.study.runner import Progress, configs_with_criteria, run_study
+from flexrobot_sim.study.runner import Progress, run_study
 from flexrobot_sim.study.spec import grid, load_study
 from flexrobot_sim.study.store import StudyStore
 
@@ -300,7 +300,7 @@ def test_study_objectives_choose_the_pareto_columns(tmp_path):
     store = StudyStore(run.out_dir / "study.sqlite")
     try:
         other = dataclasses.replace(spec, objectives=("J_m", "J_elastic"))
-        res = assemble(other, grid(other), configs_with_criteria(store), {}, float(store.get_meta("m0_kg")))
+        res = assemble(other, grid(other), store.configs(), {}, float(store.get_meta("m0_kg")))
     finally:
         store.close()
     assert [r.pareto for r in res.rows] == front("J_m_percent", "J_elastic_m") != front("J_m_percent", "J_osc_m")
@@ -340,3 +340,19 @@ def test_bad_settle_tol_of_simulate(tmp_path, capsys, value):
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_streamed_rms_equals_whole_run_rms_to_the_bit():
+    # the live sim node streams chunks of any length; its run_info must equal the offline recording's
+    rng = np.random.default_rng(7)
+    n = 3 * C.RMS_BLOCK + 123
+    err = rng.normal(scale=1e-2, size=(n, 3))
+    t = np.arange(n) * 1e-3
+    acc = C.CriteriaAccumulator(np.zeros((0, 2)))
+    i = 0
+    while i < n:
+        k = int(rng.integers(1, 2 * C.RMS_BLOCK))
+        acc.update(t[i:i + k], err[i:i + k], np.zeros(min(k, n - i)), err[i:i + k])
+        i += k
+    assert acc.result().J_osc_rms == C.J_osc_rms(err)
+    assert C.J_osc_rms(err) == pytest.approx(np.sqrt(np.mean(np.sum(err**2, axis=1))), rel=1e-14)

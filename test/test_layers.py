@@ -39,7 +39,8 @@ PENDING = {
     "flexrobot_sim.dynamics.subsystem_dynamics", "flexrobot_fatigue", "flexrobot_fatigue.accumulator",
     "flexrobot_fatigue.haigh", "flexrobot_fatigue.rainflow", "flexrobot_fatigue.woehler",
     "flexrobot_fatigue.material", "flexrobot_fatigue.periodic", "importlib", "pkgutil",
-    "numba.core.registry", "flexrobot_sim", "os", "subprocess", "argparse", "flexrobot_sim.kernels")}
+    "numba.core.registry", "flexrobot_sim", "os", "subprocess", "argparse", "flexrobot_sim.kernels",
+    "flexrobot_sim.example_robots", "flexrobot_sim.dynamics.solver_interface", "flexrobot_sim.dynamics.end_effector")}
 
 
 class Import:

@@ -23,9 +23,11 @@ import pytest
 
 from flexrobot_common.errors import UserError
 from flexrobot_sim.cli import main
+from flexrobot_sim.criteria import CRITERIA
 from flexrobot_sim.optimize.hypervolume import compare_fronts, hypervolume, normalised_hypervolume
 from flexrobot_sim.optimize.search import OptimizeProgress, run_optimize
 from flexrobot_sim.optimize.space import parse_optimize
+from flexrobot_sim.study.pareto import pareto_mask
 from flexrobot_sim.study.results import read_csv
 
 X1, X2 = "toy.x1", "toy.x2"
@@ -306,3 +308,22 @@ def test_dask_cluster_and_progress_bar_with_hypervolume(tmp_path):
     assert d.csv_path.read_text() == local.csv_path.read_text()     # 2 points per batch, told in order
     text = stream.getvalue()
     assert "\x1b[" in text and "8/8" in text and "ETA" in text and "hypervolume" in text
+
+
+def _toy_with_residual(task):
+    row = toy_evaluate(task)
+    # a criterion the study stores with each run: the optimiser must read it back from the store
+    row["criteria"] = {CRITERIA["J_residual"].column: (1.0 - task["params"][X1]) ** 2 + task["params"][X2]}
+    return row
+
+
+def test_objective_from_a_stored_run_criterion(tmp_path):
+    spec = toy_spec(trials=16, population=8, objectives=["J_m", "J_residual"])
+    run = run_optimize(spec, tmp_path / "res", evaluate_fn=_toy_with_residual, fatigue_fn=toy_fatigue,
+                       mass_fn=toy_mass, validate=False, workers=1,
+                       progress=OptimizeProgress(enabled=False, stream=open(os.devnull, "w")))
+    rows = [r for r in read_csv(run.csv_path) if r["status"] == "ok"]
+    col = CRITERIA["J_residual"].column
+    assert len(rows) == 16 and all(r[col] != "" for r in rows)
+    F = np.array([[float(r["J_m_percent"]), float(r[col])] for r in rows])
+    assert [r["pareto"] == "1" for r in rows] == list(pareto_mask(F))

@@ -143,6 +143,8 @@ def test_offline_equals_online(live_run, tmp_path):
         assert rel_close(math.degrees(v["critical_angle_rad"]), cli[p]["critical_angle_deg"])
         assert rel_close(v["t_task_s"], cli[p]["t_task_s"]) and rel_close(v["cycles"], cli[p]["cycles"])
         assert rel_close(v["lifetime_s"] / 3600, cli[p]["lifetime_h"])
+        # sigma_a / sigma_D,a* on the critical plane, which colours the critical-point markers
+        assert math.isfinite(v["utilisation"]) and (v["utilisation"] > 0) == (v["damage"] > 0), p
 
     # the monitor after one run holds exactly the history's damage (`--no-periodic`)
     history = offline(live_run["mcap"], "--no-periodic")

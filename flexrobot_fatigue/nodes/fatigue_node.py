@@ -188,7 +188,8 @@ class FatigueAnalysis:
         names, values = [], []
         for p, r in results.items():
             names += [f"{p}.{s}" for s in topics.FATIGUE_SUFFIXES]
-            values += [r.damage, math.radians(r.critical_angle_deg), r.lifetime_s, r.t_task_s, r.cycles]
+            values += [r.damage, math.radians(r.critical_angle_deg), r.lifetime_s, r.t_task_s, r.cycles,
+                       r.utilisation]
         return cdr.encode_trajectory(self.last_t_ns or 0, names, [0], positions=np.array([values]))
 
 

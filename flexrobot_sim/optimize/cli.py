@@ -9,6 +9,7 @@ from flexrobot_common.output_file import refuse_inputs
 from flexrobot_sim.optimize.report import describe_trial
 from flexrobot_sim.optimize.search import run_optimize
 from flexrobot_sim.optimize.space import load_optimize
+from flexrobot_sim.study.cli import print_outcome
 from flexrobot_sim.study.store import DB_NAME
 
 
@@ -59,14 +60,5 @@ def run(args) -> int:
           f"{res.counts.get('error', 0)} failed, {res.counts.get('skipped', 0)} pruned by constraints), "
           f"{sum(r.feasible for r in res.rows)} feasible, {len(res.candidates)} Pareto-optimal "
           f"({done.wall_s:.1f} s, {done.evaluated_now} simulated now)")
-    if res.chosen is not None:
-        r = res.chosen
-        life = "infinite" if r.lifetime_h == float("inf") else f"{r.lifetime_h:.4g} h"
-        print(f"chosen design: {describe_trial(res, r)}: mass {r.mass_kg:.4f} kg, J_m {r.J_m_percent:+.2f} %, "
-              f"J_osc {r.J_osc_m * 1e3:.4g} mm, lifetime {life}")
-    else:
-        print("chosen design: none")
-    print(f"reason: {res.reason}")
-    print(f"report: {done.report_path}")
-    print(f"trials: {done.csv_path}")
+    print_outcome(res, describe_trial, done, "trials")
     return 0

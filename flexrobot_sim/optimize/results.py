@@ -10,7 +10,6 @@ is the study's rule (results.choose): the lightest Pareto design meeting the req
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,10 +20,10 @@ from flexrobot_common.errors import UserError
 from flexrobot_sim.criteria import criterion
 from flexrobot_sim.optimize.space import MAXIMISED, OBJECTIVE_COLUMNS, OptimizeSpec
 from flexrobot_sim.study.pareto import pareto_mask
-from flexrobot_sim.study.results import Row, choose, fatigue_note
+from flexrobot_sim.study.results import CRITERIA_COLUMNS, Row, choose, csv_value
 
 TRIAL_COLUMNS = ("mass_kg", "J_m_percent", "J_osc_m", "lifetime_h", "feasible", "pareto", "chosen", "status",
-                 "critical_point", "utilisation", "t_task_s", "mcap", "note")
+                 "critical_point", "utilisation", "t_task_s", "mcap", "note", *CRITERIA_COLUMNS)
 # a maximised lifetime becomes the minimised -log10(lifetime_h), clipped so infinite life (no
 # damage) and static failure (lifetime 0) stay finite and order-preserving
 LIFE_CLIP_H = (1e-6, 1e12)
@@ -75,21 +74,10 @@ def assemble(spec: OptimizeSpec, stored: dict[int, dict], fatigue: dict[int, dic
         s = stored[n]
         r = TrialRow(c=n, k=(n,), params=s["params"], status=s["status"], mcap=s.get("mcap"), note=s.get("note"))
         if r.ok:
-            r.mass_kg, r.J_osc_m, r.t_task_s = s["mass_kg"], s["J_osc_m"], s["t_task_s"]
-            r.J_m_percent = (r.mass_kg / m0_kg - 1.0) * 100.0
-            for col, v in (s.get("criteria") or {}).items():     # the further run criteria, when stored
-                if hasattr(r, col) and v is not None:
-                    setattr(r, col, float(v))
+            r.take_run(s, m0_kg)
             f = fatigue.get(n)
             if f is not None:
-                r.fatigue_status = f["status"]
-                if f["status"] == "ok":
-                    r.lifetime_h = f["lifetime_s"] / 3600.0
-                    r.critical_point = f["critical_point"]
-                    crit = next((p for p in f["points"] if p.get("name") == r.critical_point), {})
-                    u = crit.get("utilisation")
-                    r.utilisation = float(u) if u is not None and math.isfinite(u) else None
-                    r.note = fatigue_note(f["points"]) or r.note
+                r.take_fatigue(f)
             r.feasible = (r.lifetime_h is not None and r.lifetime_h >= spec.required_life_h
                           and all(getattr(r, OBJECTIVE_COLUMNS[o]) is not None for o in spec.objectives))
         rows.append(r)
@@ -119,19 +107,6 @@ def _no_feasible(rows: list[TrialRow], required_life_h: float) -> str:
             f"with {best.lifetime_h:.4g} h")
 
 
-def _fmt(v) -> str:
-    """Round-trippable CSV text as the study's results.csv: repr floats, inf, true/false, '' for None."""
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "inf" if math.isinf(v) else repr(v)
-    if isinstance(v, tuple | list):
-        return json.dumps(list(v))
-    return str(v)
-
-
 def to_csv(result: OptimizeResult) -> str:
     """trials.csv text: one row per trial in order of its number (SI; lifetime in hours)."""
     buf = io.StringIO()
@@ -139,9 +114,10 @@ def to_csv(result: OptimizeResult) -> str:
     keys = result.spec.keys
     w.writerow(["number", *keys, *TRIAL_COLUMNS])
     for r in result.rows:
-        w.writerow([r.c, *(_fmt(r.params.get(k)) for k in keys), _fmt(r.mass_kg), _fmt(r.J_m_percent),
-                    _fmt(r.J_osc_m), _fmt(r.lifetime_h), int(r.feasible), int(r.pareto), int(r.chosen), r.status,
-                    _fmt(r.critical_point), _fmt(r.utilisation), _fmt(r.t_task_s), _fmt(r.mcap), _fmt(r.note)])
+        w.writerow([r.c, *(csv_value(r.params.get(k)) for k in keys), csv_value(r.mass_kg), csv_value(r.J_m_percent),
+                    csv_value(r.J_osc_m), csv_value(r.lifetime_h), int(r.feasible), int(r.pareto), int(r.chosen), r.status,
+                    csv_value(r.critical_point), csv_value(r.utilisation), csv_value(r.t_task_s), csv_value(r.mcap), csv_value(r.note),
+                    *(csv_value(getattr(r, col)) for col in CRITERIA_COLUMNS)])
     return buf.getvalue()
 
 

@@ -77,14 +77,19 @@ def run(args) -> int:
           f"{res.counts.get('error', 0)} failed; Pareto candidates: "
           f"{', '.join(str(r.c) for r in res.candidates) or 'none'} ({done.wall_s:.1f} s, "
           f"{done.evaluated_now} simulated now)")
+    print_outcome(res, describe_design, done, "results")
+    return 0
+
+
+def print_outcome(res, describe, done, table: str) -> None:
+    """The chosen design, the reason and where the report and table are (study and optimize)."""
     if res.chosen is not None:
         r = res.chosen
         life = "infinite" if r.lifetime_h == float("inf") else f"{r.lifetime_h:.4g} h"
-        print(f"chosen design: {describe_design(res, r)}: mass {r.mass_kg:.4f} kg, J_m {r.J_m_percent:+.2f} %, "
+        print(f"chosen design: {describe(res, r)}: mass {r.mass_kg:.4f} kg, J_m {r.J_m_percent:+.2f} %, "
               f"J_osc {r.J_osc_m * 1e3:.4g} mm, lifetime {life}")
     else:
         print("chosen design: none")
     print(f"reason: {res.reason}")
     print(f"report: {done.report_path}")
-    print(f"results: {done.csv_path}")
-    return 0
+    print(f"{table}: {done.csv_path}")

@@ -61,6 +61,25 @@ class Row:
         """The SI value of a criterion (criteria.CRITERIA name) of this row, None if not known."""
         return getattr(self, CRITERIA[name].column)
 
+    def take_run(self, stored: dict, m0_kg: float) -> None:
+        """Fill the run's criteria from its committed row (the study store's configs)."""
+        self.mass_kg, self.J_osc_m, self.t_task_s = stored["mass_kg"], stored["J_osc_m"], stored["t_task_s"]
+        self.J_m_percent = (self.mass_kg / m0_kg - 1.0) * 100.0
+        for col, v in (stored.get("criteria") or {}).items():
+            if col in CRITERIA_COLUMNS and v is not None:
+                setattr(self, col, float(v))
+
+    def take_fatigue(self, f: dict) -> None:
+        """Fill the lifetime, critical point and utilisation from its committed fatigue row."""
+        self.fatigue_status = f["status"]
+        if f["status"] == "ok":
+            self.lifetime_h = f["lifetime_s"] / 3600.0
+            self.critical_point = f["critical_point"]
+            crit = next((p for p in f["points"] if p.get("name") == self.critical_point), {})
+            u = crit.get("utilisation")
+            self.utilisation = float(u) if u is not None and math.isfinite(u) else None
+            self.note = fatigue_note(f["points"]) or self.note
+
 
 @dataclass
 class StudyResult:
@@ -92,24 +111,13 @@ def assemble(spec: StudySpec, configs: list[Configuration], stored: dict[int, di
             continue
         row = Row(cfg.c, cfg.k, cfg.params, s["status"], mcap=s.get("mcap"))
         if row.ok:
-            row.mass_kg, row.J_osc_m, row.t_task_s = s["mass_kg"], s["J_osc_m"], s["t_task_s"]
-            row.J_m_percent = (row.mass_kg / m0_kg - 1.0) * 100.0
-            for col, v in (s.get("criteria") or {}).items():
-                if col in CRITERIA_COLUMNS:
-                    setattr(row, col, float(v))
+            row.take_run(s, m0_kg)
         rows.append(row)
     mark_pareto(rows, spec.objectives)
     for row in rows:
         f = fatigue.get(row.c)
         if row.pareto and f is not None:
-            row.fatigue_status = f["status"]
-            if f["status"] == "ok":
-                row.lifetime_h = f["lifetime_s"] / 3600.0
-                row.critical_point = f["critical_point"]
-                crit = next((p for p in f["points"] if p.get("name") == row.critical_point), {})
-                u = crit.get("utilisation")
-                row.utilisation = float(u) if u is not None and math.isfinite(u) else None
-                row.note = fatigue_note(f["points"]) or row.note
+            row.take_fatigue(f)
     chosen, reason = choose(rows, spec.required_life_h, spec.objectives)
     if chosen is not None:
         chosen.chosen = True
@@ -191,7 +199,7 @@ def choose(rows: list[Row], required_life_h: float, objectives=("J_m", "J_osc_po
     return pick, why
 
 
-def _fmt(v) -> str:
+def csv_value(v) -> str:
     """Exact, round-trippable CSV text: repr for floats, 'inf' for infinity, '' for None."""
     if v is None:
         return ""
@@ -214,10 +222,10 @@ def to_csv(result: StudyResult) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns(result.spec))
     for r in result.rows:
-        w.writerow([r.c, *(_fmt(r.params[k]) for k in result.spec.keys), _fmt(r.mass_kg),
-                    _fmt(r.J_m_percent), _fmt(r.J_osc_m), int(r.pareto), _fmt(r.lifetime_h),
-                    int(r.chosen), r.status, _fmt(r.t_task_s), _fmt(r.critical_point), _fmt(r.utilisation),
-                    _fmt(r.note), *(_fmt(getattr(r, col)) for col in CRITERIA_COLUMNS)])
+        w.writerow([r.c, *(csv_value(r.params[k]) for k in result.spec.keys), csv_value(r.mass_kg),
+                    csv_value(r.J_m_percent), csv_value(r.J_osc_m), int(r.pareto), csv_value(r.lifetime_h),
+                    int(r.chosen), r.status, csv_value(r.t_task_s), csv_value(r.critical_point), csv_value(r.utilisation),
+                    csv_value(r.note), *(csv_value(getattr(r, col)) for col in CRITERIA_COLUMNS)])
     return buf.getvalue()
 
 
@@ -236,8 +244,8 @@ def read_csv(path: Path) -> list[dict]:
 
 
 def csv_text(v) -> str:
-    """A value as results.csv writes it (_fmt): the key for matching a study axis value to its cell."""
-    return _fmt(v)
+    """A value as results.csv writes it (csv_value): the key for matching a study axis value to its cell."""
+    return csv_value(v)
 
 
 def read_table(path: Path) -> tuple[list[str], list[str], list[dict]]:

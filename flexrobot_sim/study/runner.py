@@ -6,7 +6,6 @@ every finished configuration is committed to SQLite at once, so --resume after a
 only what is missing and ends with the same results as an uninterrupted run.
 """
 
-import json
 import math
 import multiprocessing
 import os
@@ -238,26 +237,6 @@ def _sim_task(spec: StudySpec, out_dir: Path, cfg, total: int, load_case: dict |
                 warmup_cycles=spec.warmup_cycles, settle_tol_m=spec.settle_tol_m)
 
 
-def _criteria_key(c: int) -> str:
-    return f"criteria.c{int(c)}"
-
-
-def put_criteria(store: StudyStore, row: dict) -> None:
-    """Commit a configuration's run criteria ({results column: SI value}) as a meta entry, before
-    its row: a kill between the two leaves the configuration to do, never a row without them."""
-    if row.get("criteria"):
-        store.set_meta(_criteria_key(row["c"]), json.dumps(row["criteria"], sort_keys=True))
-
-
-def configs_with_criteria(store: StudyStore) -> dict[int, dict]:
-    """store.configs() with each row's run criteria (an empty dict where none were stored)."""
-    out = store.configs()
-    for c, row in out.items():
-        text = store.get_meta(_criteria_key(c))
-        row["criteria"] = json.loads(text) if text else {}
-    return out
-
-
 def _run_stage(executor, fn, tasks: list[dict], progress: Progress, title: str, on_result,
                describe) -> None:
     progress.stage(title, len(tasks))
@@ -332,7 +311,6 @@ def run_study(spec: StudySpec, out_dir, *, workers: int | None = None, scheduler
 def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, fatigue_fn, mass_fn, figures,
                live, t0) -> StudyRun:
     def put_config(row: dict) -> None:
-        put_criteria(store, row)
         store.put_config(row)
         if live is not None:
             live.configuration(row)
@@ -374,7 +352,7 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
                          + (f", on {executor.description}" if todo else ""))
             _run_stage(executor, evaluate_fn, todo, progress, "simulate",
                        lambda task, row: put_config(row), _describe_sim)
-            stored = configs_with_criteria(store)
+            stored = store.configs()
             result = assemble(spec, configs, stored, store.fatigue(), m0)
             have = store.fatigue()
             ftasks = [dict(c=r.c, out_dir=str(out_dir), mcap=r.mcap, point_materials=stored[r.c]["point_materials"],
@@ -385,7 +363,7 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
                              f"fatigue (Algorithm 2) on {len(ftasks)}")
             _run_stage(executor, fatigue_fn, ftasks, progress, "fatigue",
                        lambda task, row: put_fatigue(row), _describe_fatigue)
-            result = assemble(spec, configs, configs_with_criteria(store), store.fatigue(), m0)
+            result = assemble(spec, configs, store.configs(), store.fatigue(), m0)
         finally:
             store.close()
     csv_path = write_csv(result, out_dir / "results.csv")

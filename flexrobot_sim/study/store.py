@@ -37,6 +37,10 @@ CREATE TABLE IF NOT EXISTS fatigue (
     points TEXT,                   -- JSON list of per-point results
     wall_s REAL
 );
+CREATE TABLE IF NOT EXISTS criteria (
+    c INTEGER PRIMARY KEY,
+    values_si TEXT NOT NULL        -- JSON {results column: SI value} of the run's quality criteria
+);
 """
 
 
@@ -113,16 +117,20 @@ class StudyStore:
                  row.get("mass_kg"), row.get("J_osc_m"), row.get("t_task_s"), row.get("mcap"),
                  json.dumps(row.get("point_materials") or {}, sort_keys=True), row.get("note"),
                  row.get("wall_s")))
+            if row.get("criteria"):      # in the same transaction: a row never lacks its criteria
+                self.con.execute("INSERT OR REPLACE INTO criteria (c, values_si) VALUES (?, ?)",
+                                 (int(row["c"]), json.dumps(row["criteria"], sort_keys=True)))
 
     def configs(self) -> dict[int, dict]:
-        """Every committed configuration, by c."""
+        """Every committed configuration, by c, with its run criteria ({} where none were stored)."""
         out = {}
-        cur = self.con.execute("SELECT c, params, status, mass_kg, J_osc_m, t_task_s, mcap, points, note, "
-                               "wall_s FROM configs ORDER BY c")
-        for c, params, status, mass, josc, ttask, mcap, points, note, wall in cur:
+        cur = self.con.execute("SELECT configs.c, params, status, mass_kg, J_osc_m, t_task_s, mcap, points, "
+                               "note, wall_s, criteria.values_si FROM configs LEFT JOIN criteria "
+                               "ON criteria.c = configs.c ORDER BY configs.c")
+        for c, params, status, mass, josc, ttask, mcap, points, note, wall, crit in cur:
             out[c] = dict(c=c, params=json.loads(params), status=status, mass_kg=mass, J_osc_m=josc,
                           t_task_s=ttask, mcap=mcap, point_materials=json.loads(points or "{}"),
-                          note=note, wall_s=wall)
+                          note=note, wall_s=wall, criteria=json.loads(crit) if crit else {})
         return out
 
     # fatigue of the candidates ---------------------------------------------------------------
