@@ -27,8 +27,12 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml $(wildcard config/*.ya
 lint: setup
 	$(BIN)/ruff check .
 
+# Two pytest-xdist workers (this machine's cores), whole test files per worker (their module-scoped
+# ROS graphs and runs are set up once); each worker has its own DDS domains (test/ros_helpers.py).
+TEST_JOBS ?= 2
+
 test: setup lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider test
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile test
 
 # The quick loop while editing (under 2 minutes): no ROS graph, no long run (markers in setup.cfg).
 test-fast: setup

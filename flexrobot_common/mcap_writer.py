@@ -26,7 +26,6 @@ import zlib
 from pathlib import Path
 
 import lz4.frame
-import yaml
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -45,6 +44,8 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+
+from flexrobot_common.yaml_file import dump_yaml, parse_yaml
 
 from .errors import UserError
 from .mcap_reader import MAGIC
@@ -155,15 +156,22 @@ def qos_dict(profile) -> dict:
     }
 
 
-def qos_yaml(profiles) -> str:
-    """The ``offered_qos_profiles`` string: a YAML sequence of QoS mappings."""
+def qos_profiles(profiles) -> list[dict]:
+    """The QoS mappings of `profiles` (rclpy QoSProfile(s), rosbag2 QoS dict(s) or YAML string)."""
     if isinstance(profiles, str):
-        return profiles
+        return parse_yaml(profiles) or []
     if profiles is None:
         profiles = []
     elif isinstance(profiles, dict) or not isinstance(profiles, (list, tuple)):
         profiles = [profiles]
-    return yaml.safe_dump([qos_dict(p) for p in profiles], sort_keys=False, default_flow_style=False)
+    return [qos_dict(p) for p in profiles]
+
+
+def qos_yaml(profiles) -> str:
+    """The ``offered_qos_profiles`` string: a YAML sequence of QoS mappings."""
+    if isinstance(profiles, str):
+        return profiles
+    return dump_yaml(qos_profiles(profiles), sort_keys=False, default_flow_style=False)
 
 
 # What DDS discovery reports for the sim node's publishers (reliable, keep all, volatile; see
@@ -369,12 +377,13 @@ class Ros2McapWriter:
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
                 name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
-        offered = qos_yaml(SIM_PUBLISHER_QOS if qos is None else qos)
+        profiles = qos_profiles(SIM_PUBLISHER_QOS if qos is None else qos)
+        offered = qos if isinstance(qos, str) else qos_yaml(profiles)
         hash_ = type_hash(type_name)
         self._channels[topic] = self._writer.register_channel(
             topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name],
             metadata={"offered_qos_profiles": offered, "topic_type_hash": hash_})
-        self._topics[topic] = {"type": type_name, "qos": yaml.safe_load(offered) or [], "hash": hash_,
+        self._topics[topic] = {"type": type_name, "qos": profiles, "hash": hash_,
                                "count": 0}
 
     @property
@@ -433,7 +442,7 @@ class Ros2McapWriter:
         self._closed = True
         try:
             self._writer.add_metadata("rosbag2", {
-                "serialized_metadata": yaml.safe_dump(self.bag_metadata(), sort_keys=False)})
+                "serialized_metadata": dump_yaml(self.bag_metadata(), sort_keys=False)})
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())

@@ -98,9 +98,28 @@ def _material_from_entry(name: str, entry, path) -> Material:
         M_sigma=values["M_sigma"], k=values["k"], N_D=values["N_D"], source=entry["source"].strip())
 
 
+# parsed materials files by (path, mtime, size): a study reads the same file for every link of
+# thousands of configurations; an edited file is read again
+_PARSED: dict[tuple, dict[str, Material]] = {}
+
+
 def load_materials(path: str | None = None) -> dict[str, Material]:
     """All materials of a materials file (default: the shipped config/materials.yaml)."""
     p = Path(path) if path is not None else default_materials_path()
+    try:
+        st = p.stat()
+        key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = None                     # read_yaml names the problem
+    if key in _PARSED:
+        return dict(_PARSED[key])
+    materials = _parse_materials(p)
+    if key is not None:
+        _PARSED[key] = materials
+    return dict(materials)
+
+
+def _parse_materials(p: Path) -> dict[str, Material]:
     doc = read_yaml(p, "materials")
     if not isinstance(doc, dict) or not isinstance(doc.get("materials"), dict) or not doc["materials"]:
         raise UserError(f"materials file {str(p)!r} needs a top-level mapping 'materials:' of name -> keys")

@@ -1,7 +1,8 @@
 """The `flexrobot` command: one entry point, a subcommand per task.
 
 Each subcommand module offers `register(subparsers)`, which adds its parser and sets
-`func=run`; heavy imports happen inside `run`, so `flexrobot --help` stays quick.
+`func=run`.  A command line naming a subcommand imports only that subcommand's module, so
+`flexrobot fatigue` does not pay for numba, optuna or Dask; `flexrobot --help` imports them all.
 A user mistake (UserError, or a file that cannot be opened) ends in one line on stderr
 and exit code 2, a failing output write in one line and exit code 1, never a traceback
 (flexrobot_common.command).
@@ -16,18 +17,20 @@ import numpy as np
 
 from flexrobot_common.command import EXIT_USAGE, run_command
 
-# Modules holding the subcommands, in the order `--help` lists them.
-SUBCOMMAND_MODULES = (
-    "flexrobot_sim.cli_sim",          # simulate, modes
-    "flexrobot_sim.cli_trajectory",   # trajectory
-    "flexrobot_sim.cli_urdf",         # urdf export, urdf import
-    "flexrobot_fatigue.cli",          # fatigue
-    "flexrobot_sim.study.cli",        # study
-    "flexrobot_sim.optimize.cli",     # optimize
-    "flexrobot_sim.review.cli",       # review
-    "flexrobot_sim.launch",           # launch
-    "flexrobot_sim.cli_bridge",       # bridge
-)
+# Subcommand -> the module holding it, in the order `--help` lists them.
+SUBCOMMANDS = {
+    "simulate": "flexrobot_sim.cli_sim",
+    "modes": "flexrobot_sim.cli_sim",
+    "trajectory": "flexrobot_sim.cli_trajectory",
+    "urdf": "flexrobot_sim.cli_urdf",
+    "fatigue": "flexrobot_fatigue.cli",
+    "study": "flexrobot_sim.study.cli",
+    "optimize": "flexrobot_sim.optimize.cli",
+    "review": "flexrobot_sim.review.cli",
+    "launch": "flexrobot_sim.launch",
+    "bridge": "flexrobot_sim.cli_bridge",
+}
+SUBCOMMAND_MODULES = tuple(dict.fromkeys(SUBCOMMANDS.values()))
 
 
 def package_version() -> str:
@@ -37,7 +40,9 @@ def package_version() -> str:
         return "0+unknown"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or only of `command`'s module when it names one."""
+    modules = (SUBCOMMANDS[command],) if command in SUBCOMMANDS else SUBCOMMAND_MODULES
     parser = argparse.ArgumentParser(
         prog="flexrobot",
         description="Design lightweight elastic-link robots from representative load cases "
@@ -45,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"flexrobot {package_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module_name in SUBCOMMAND_MODULES:
+    for module_name in modules:
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -57,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()

@@ -14,12 +14,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import yaml
-
 from flexrobot_common.errors import UserError
 from flexrobot_common.output_file import atomic_output, check_output
 from flexrobot_common.paths import config_file
 from flexrobot_common.user_file import read_user_text
+from flexrobot_common.yaml_file import dump_yaml
 
 from .cli_sim import add_robot_arguments
 from .robot import DEFAULT_ROBOT, apply_override, load_robot, parse_override, parse_robot
@@ -126,7 +125,7 @@ def run_import(args) -> int:
         apply_override(spec, key, materials if key == "materials_file" and isinstance(value, str) else value)
     robot = parse_robot(spec, base_dir=out.parent)        # validated before anything is written
     text = (f"# flexrobot robot file imported from {Path(args.urdf).name} by `flexrobot urdf import` "
-            f"(README \"URDF\"); SI units\n" + yaml.safe_dump(spec, sort_keys=False, default_flow_style=None))
+            f"(README \"URDF\"); SI units\n" + dump_yaml(spec, sort_keys=False, default_flow_style=None))
     _write_text(out, text)
     print(f"wrote {out}: {len(robot.joints)} joints ({', '.join(robot.joint_names)}), {len(robot.links)} elastic "
           f"links, moved mass {robot.mass_kg:.3f} kg")

@@ -30,10 +30,10 @@ import struct
 from dataclasses import dataclass, field
 
 import numpy as np
-import yaml
 
 from flexrobot_common import cdr, topics
 from flexrobot_common.errors import UserError
+from flexrobot_common.yaml_file import parse_yaml
 from flexrobot_sim.dynamics.model import build_model
 from flexrobot_sim.robot import parse_robot
 
@@ -451,7 +451,7 @@ class MarkerStream:
     def for_run(cls, robot_yaml: str, settings: MarkerSettings) -> MarkerStream:
         """From a run's robot description (SimResult.robot_yaml, META_RUN robot_yaml): what sim_node
         and write_run_mcap both use, so that their frames agree byte for byte."""
-        return cls.for_robot(parse_robot(yaml.safe_load(robot_yaml)), settings)
+        return cls.for_robot(parse_robot(parse_yaml(robot_yaml)), settings)
 
     def set_utilisation(self, utilisation: dict) -> None:
         """Colour the critical points: utilisation per point name (missing: unchanged)."""

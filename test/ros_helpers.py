@@ -2,6 +2,7 @@
 the test's own DDS domain, MCAP read-back with both readers."""
 
 import contextlib
+import itertools
 import os
 import signal
 import subprocess
@@ -175,13 +176,27 @@ def fatigue_values(data: bytes) -> dict[str, dict[str, float]]:
     return out
 
 
-_module_domains = iter(range(50, 100))
+_domain_counter = itertools.count()
+
+
+def next_domain_id() -> int:
+    """A DDS domain for the next ROS test, 1..100 (below the ephemeral ports): each pytest-xdist
+    worker takes its own slice, so parallel workers never share a graph; within a slice the ids
+    cycle (tests of one worker run one after the other). A run without xdist uses 1..100, offset
+    by its pid so that two pytest sessions on one machine rarely meet."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    n_workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if worker.startswith("gw"):
+        width = 100 // n_workers
+        return 1 + int(worker[2:]) * width + next(_domain_counter) % width
+    return 1 + (os.getpid() * 7 + next(_domain_counter)) % 100
 
 
 def isolated_env() -> dict:
-    """Like conftest's ros_env, for module-scoped fixtures (domain ids from another range)."""
+    """Environment for ROS processes of one test or module: its own DDS domain (next_domain_id),
+    discovery on localhost only, Fast DDS, unbuffered output."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(1 + (os.getpid() * 7 + next(_module_domains)) % 100)
+    env["ROS_DOMAIN_ID"] = str(next_domain_id())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)
     env["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"

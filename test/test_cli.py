@@ -33,3 +33,25 @@ def test_unknown_subcommand_is_a_usage_error_without_traceback():
     assert done.returncode == 2
     assert "Traceback" not in done.stderr
     assert "invalid choice" in done.stderr
+
+
+def test_help_lists_every_subcommand_of_the_table():
+    from flexrobot_sim.cli import SUBCOMMANDS
+
+    listed = run("--help").stdout
+    assert all(f"    {name}" in listed for name in SUBCOMMANDS), listed
+
+
+def test_a_subcommand_imports_only_its_own_module():
+    # `flexrobot launch` / `fatigue` must not pay for the simulator, optuna or Dask at start-up
+    import sys
+
+    heavy = ("optuna", "dask", "flexrobot_sim.simulate", "flexrobot_sim.study.cli")
+    code = (f"import sys; from flexrobot_sim import cli; p = cli.build_parser('{{cmd}}'); "
+            f"print(sorted(m for m in {heavy!r} if m in sys.modules)); p.parse_args(['{{cmd}}', '--help'])")
+    for cmd in ("launch", "fatigue"):
+        done = subprocess.run([sys.executable, "-c", code.format(cmd=cmd)], capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.splitlines()[0] == "[]", (cmd, done.stdout)
+        assert f"usage: flexrobot {cmd}" in done.stdout

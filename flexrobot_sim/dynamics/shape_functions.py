@@ -19,6 +19,8 @@ Families (``kind``):
 import math
 from functools import cache
 
+import functools
+
 import numpy as np
 from scipy.optimize import brentq
 
@@ -84,7 +86,15 @@ def torsion(kind: str, n: int, xi, L: float) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def _legendre_gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """numpy's leggauss(n), once per n (a study builds the same tables for every configuration)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.flags.writeable = w.flags.writeable = False
+    return x, w
+
+
 def gauss_points(n: int, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre stations and weights on [a, b] (exact for polynomials of degree 2n - 1)."""
-    x, w = np.polynomial.legendre.leggauss(n)
+    x, w = _legendre_gauss(int(n))
     return 0.5 * (b - a) * x + 0.5 * (b + a), 0.5 * (b - a) * w

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import rerun as rr
-import yaml
 
 from flexrobot_common import topics
+from flexrobot_common.yaml_file import parse_yaml
 from flexrobot_sim.dynamics.kinematics import centre_line
 from flexrobot_sim.dynamics.model import build_model
 from flexrobot_sim.robot import parse_robot
@@ -163,7 +163,7 @@ def robot_model(run: RunData):
     if not text.strip():
         return "the run carries no robot description (metadata robot_yaml)"
     try:
-        robot = parse_robot(yaml.safe_load(text))
+        robot = parse_robot(parse_yaml(text))
         return robot, build_model(robot)
     except Exception as exc:  # noqa: BLE001 - any failure only costs the 3D robot, never the review
         return f"the run's robot description cannot be rebuilt ({type(exc).__name__}: {exc})"
