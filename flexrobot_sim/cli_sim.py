@@ -1,10 +1,13 @@
 """`flexrobot simulate` and `flexrobot modes`: the load-case simulation and the linearised modes.
 
-    flexrobot simulate [--robot FILE] [--set KEY=VALUE ...] [-o run.mcap] [--json] [--cycles N] [--rerun [ADDR]]
+    flexrobot simulate [--robot FILE] [--set KEY=VALUE ...] [--case NAME] [-o run.mcap] [--json] [--cycles N]
+                       [--rerun [ADDR]]
     flexrobot modes    [--robot FILE] [--set KEY=VALUE ...] [--pose q1,q2,...] [--json]
 
-Dotted keys use 1-based list entries (links.1 = the first elastic link).  Heavy imports happen in
-run_*, so `flexrobot --help` stays quick.
+Dotted keys use 1-based list entries (links.1 = the first elastic link).  A robot file with
+`load_cases:` simulates its first case, or the one --case names (one run per call: each case is
+its own recording, mixed afterwards by `flexrobot fatigue --case A.mcap:s_A --case B.mcap:s_B`).
+Heavy imports happen in run_*, so `flexrobot --help` stays quick.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from flexrobot_common.paths import config_file
 from .bag import write_run_mcap
 from .criteria import CRITERIA, DEFAULT_SETTLE_TOL_M, check_settle_tol
 from .dynamics.modes import robot_modes
+from .load_case import case_overrides, select_case
 from .review.live import LiveLogger, add_rerun_argument
 from .robot import DEFAULT_ROBOT, load_robot
 from .run_checks import warn_saturation
@@ -52,6 +56,8 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", metavar="RUN.mcap",
                    help="write the run as rosbag2-compatible MCAP (must end in .mcap and not be an input)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
+    p.add_argument("--case", metavar="NAME", default=None,
+                   help="the load case to simulate of a robot file with load_cases: (default: the first)")
     p.add_argument("--cycles", type=int, default=None, metavar="N",
                    help="task cycles to simulate (default: trajectory.cycles of the robot file)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
@@ -92,10 +98,10 @@ def _simulate_live(robot, target: str, *, cycles: int, rate_hz: float, settle_to
     return result
 
 
-def _summary(result, wall_s: float, robot_name: str) -> dict:
+def _summary(result, wall_s: float, robot_name: str, case: str | None = None) -> dict:
     peaks = result.peak_stresses_pa()
     return {
-        "robot": robot_name,
+        "robot": robot_name, "load_case": case,
         "mass_kg": result.mass_kg, "J_osc_m": result.J_osc_m, "t_task_s": result.t_task_s,
         "criteria": result.criteria.to_dict(),
         "cycle_end_s": result.cycle_end_s, "samples": int(result.t_s.size),
@@ -111,6 +117,11 @@ def run_simulate(args) -> int:
 
     output = _checked_output(args)       # before the simulation: a bad -o costs no minutes
     robot = load_robot(args.robot, args.overrides)
+    case = robot.load_cases[0].name if robot.load_cases else None
+    if args.case is not None:       # that case alone: the robot with its trajectory, no load_cases
+        chosen = select_case(robot.load_cases, args.case)
+        case = chosen.name
+        robot = load_robot(args.robot, [*args.overrides, *case_overrides(chosen).items()])
     if args.cycles is not None and args.cycles < 1:
         raise UserError(f"--cycles = {args.cycles} must be >= 1")
     cycles = args.cycles if args.cycles is not None else int(robot.trajectory_spec.get("cycles", 1))
@@ -125,13 +136,15 @@ def run_simulate(args) -> int:
     wall = time.perf_counter() - t0
     if output is not None:
         write_run_mcap(output, result)
-    s = _summary(result, wall, robot.name)
+    s = _summary(result, wall, robot.name, case)
     if args.json:
         if args.output:
             s["output"] = args.output
         json.dump(s, sys.stdout, indent=2, allow_nan=False)
         print()
         return 0
+    if case is not None:
+        print(f"load case: {case}" + ("" if args.case else " (the first of load_cases; --case NAME for another)"))
     print(f"robot: {robot.name}   task: {seconds_text(result.t_task_s)} s ({cycles} cycle(s)), "
           f"{result.t_s.size} samples at {rate:g} Hz, simulated in {wall:.2f} s wall "
           f"({s['real_time_factor']:.1f}x real time)")

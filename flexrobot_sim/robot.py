@@ -17,6 +17,7 @@ the last tip frame.  Gearbox values are referred to the output side (J_M on the 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,19 +27,19 @@ import yaml
 
 from flexrobot_common.errors import UserError
 from flexrobot_common.paths import config_file
-from flexrobot_common.yaml_file import read_yaml
+from flexrobot_common.yaml_file import dump_yaml, parse_yaml, read_yaml
 from flexrobot_fatigue.material import get_material
 
 from .dynamics import shape_functions
 from .dynamics.gearbox import Gearbox
 from .dynamics.section import make_section
-from .load_case import DOUBLE_S, FILE, plan_trajectory, trajectory_kind
+from .load_case import DOUBLE_S, FILE, parse_load_cases, plan_trajectory, trajectory_kind
 from .trajectory import _validate_waypoints
 
 DEFAULT_ROBOT = "robot.yaml"
 
 _TOP = {"name", "materials_file", "gravity", "joints", "links", "payload", "end_effector", "control",
-        "trajectory", "simulation"}
+        "trajectory", "load_cases", "simulation"}
 _JOINT = {"name", "offset", "rpy", "axis", "gearbox", "housing", "control", "limits", "prescribed"}
 _GEAR = {"ratio", "stiffness", "damping", "rotor_inertia", "torque_max"}
 _BODY = {"mass", "cog", "inertia"}
@@ -144,6 +145,7 @@ class Robot:
     trajectory_spec: dict
     sim: SimSettings
     spec: dict = field(repr=False)          # the effective description (after overrides)
+    load_cases: tuple = ()                  # load_case.LoadCase of `load_cases:`; trajectory_spec = the first's
 
     @property
     def joint_names(self) -> list[str]:
@@ -167,7 +169,7 @@ class Robot:
         return plan_trajectory(self, self.trajectory_spec, cycles=cycles, where="trajectory")
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.spec, sort_keys=False, default_flow_style=None)
+        return dump_yaml(self.spec, sort_keys=False, default_flow_style=None)
 
 
 # ----------------------------------------------------------------------------- value checks
@@ -451,6 +453,12 @@ def parse_robot(spec: dict, base_dir: Path | None = None) -> Robot:
     ctrl = spec.get("control", {})
     _check_keys(ctrl, _CTRL, "control")
     traj = spec.get("trajectory")
+    cases = () if spec.get("load_cases") is None else parse_load_cases(spec["load_cases"])
+    if cases:
+        if traj is not None:        # which one would be meant is a guess: refuse
+            raise UserError("robot: give either trajectory: (one load case) or load_cases: (several, with "
+                            "shares), not both")
+        traj = cases[0].trajectory
     if not isinstance(traj, dict):
         raise UserError("trajectory is missing (waypoints, v_max, a_max, j_max, dwell, cycles)")
     robot = Robot(name=str(spec.get("name", "robot")), gravity_m_s2=_vec3(spec, "gravity", "robot",
@@ -458,8 +466,14 @@ def parse_robot(spec: dict, base_dir: Path | None = None) -> Robot:
                   joints=joints, links=links, payload=payload,
                   ee_offset_m=_vec3(ee, "offset", "end_effector", default=[0.0, 0.0, 0.0]),
                   gravity_compensation=_bool(ctrl, "gravity_compensation", "control", default=False),
-                  trajectory_spec=traj, sim=sim, spec=spec)
-    _check_trajectory(robot)
+                  trajectory_spec=traj, sim=sim, spec=spec, load_cases=cases)
+    if not cases:
+        _check_trajectory(robot)
+    for i, case in enumerate(cases, start=1):
+        try:
+            _check_trajectory(dataclasses.replace(robot, trajectory_spec=case.trajectory))
+        except UserError as exc:
+            raise UserError(f"load_cases.{i} ({case.name}): {exc}") from None
     return robot
 
 
@@ -506,7 +520,7 @@ def parse_override(text: str) -> tuple[str, object]:
     if not key:
         raise UserError(f"--set {text!r} has an empty key")
     try:
-        value = yaml.safe_load(raw)
+        value = parse_yaml(raw)
     except yaml.YAMLError:
         raise UserError(f"--set {key}: value {raw!r} is not valid YAML") from None
     return key, value
@@ -564,6 +578,12 @@ def load_robot(path: str | None = None, overrides: dict | list[str] = ()) -> Rob
         # the file's trajectory path is relative to the robot file (like materials_file); one given
         # by --set is relative to the current directory, so this happens before the overrides
         traj["path"] = str(p.parent / traj["path"]) if not Path(traj["path"]).is_absolute() else traj["path"]
+    cases = spec.get("load_cases")
+    for case in cases if isinstance(cases, list) else ():     # the same for each load case's file
+        traj = case.get("trajectory") if isinstance(case, dict) else None
+        if isinstance(traj, dict) and traj.get("kind") == FILE and isinstance(traj.get("path"), str) \
+                and not Path(traj["path"]).is_absolute():
+            traj["path"] = str(p.parent / traj["path"])
     for key, value in _normalise_overrides(overrides):
         apply_override(spec, key, value)
     return parse_robot(spec, base_dir=p.parent)

@@ -231,6 +231,9 @@ def parse_optimize(data, source=None) -> OptimizeSpec:
     axes = [{"key": p.key, "label": p.label, "unit": p.unit, "values": [p.choices[0] if p.categorical else p.low]}
             for p in params]
     study = parse_study({"study": {**{k: v for k, v in s.items() if k != "optimize"}, "parameters": axes}}, source)
+    if study.multi_case:     # the search evaluates one run per trial (trial_task): not yet the study's mix
+        raise UserError(f"flexrobot optimize: the study has {len(study.load_cases)} load_cases; the optimiser "
+                        f"evaluates one load case (use `flexrobot study` for a duty cycle of several)")
     # default: the study's objectives (study.objectives, else J_m and J_osc)
     objectives = o.get("objectives", list(study.objectives))
     if not isinstance(objectives, list) or not 2 <= len(objectives) <= 3:

@@ -145,9 +145,13 @@ def read_study(path) -> Study:
         axis_values.append(seen)
     runs = {}
     prefix = "c" if grid else "t"          # runs/cNN.mcap of a study, runs/tNNNN.mcap of an optimisation
-    for p in sorted((path / "runs").glob(f"{prefix}*.mcap")):
-        m = re.fullmatch(prefix + r"(\d+)", p.stem)
-        if m:
+    for p in sorted((path / "runs").glob(f"{prefix}*")):
+        m = re.fullmatch(prefix + r"(\d+)", p.stem if p.suffix == ".mcap" else p.name)
+        if not m:
+            continue
+        if p.is_dir():       # a study of several load cases: runs/cNN/<case>.mcap, the first by name shown
+            p = next(iter(sorted(p.glob("*.mcap"))), None)
+        if p is not None:
             runs[int(m.group(1))] = p
     return Study(path, keys, axis_values, rows, runs, settings, grid)
 

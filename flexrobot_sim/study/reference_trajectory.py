@@ -8,6 +8,10 @@ DIR/trajectory.csv (t, q, dq, ddq at the simulation step rate) and gives every c
 `trajectory: {kind: file, path: DIR/trajectory.csv}`; `--resume` reads the stored file again
 instead of planning anew.  When an axis of the study varies a trajectory key, each configuration
 plans its own load case (that axis is then a parameter of the task, not of the design).
+
+Several load cases (StudySpec.load_cases, two or more): the same rule per case, a time-optimal
+case stored as DIR/trajectory_<case>.csv; reference_load_cases gives each case's overrides.  A
+study of one load case (a `load_cases:` list of one) is a single-case study: DIR/trajectory.csv.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from pathlib import Path
 from flexrobot_common.output_file import atomic_output
 from flexrobot_common.paths import config_file
 from flexrobot_common.yaml_file import read_yaml
-from flexrobot_sim.load_case import FILE, TIME_OPTIMAL, trajectory_kind
+from flexrobot_sim.load_case import FILE, TIME_OPTIMAL, LoadCase, case_overrides, trajectory_kind
 from flexrobot_sim.robot import DEFAULT_ROBOT, apply_override, load_robot
 from flexrobot_sim.trajectory_file import sample_cycle, write_trajectory_csv
 
@@ -28,6 +32,8 @@ TRAJECTORY_FILE = "trajectory.csv"
 def reference_trajectory(spec, out_dir, *, resume: bool) -> dict:
     """Overrides for every configuration ({} when the load case needs no sharing), after writing
     (or, resumed, reusing) DIR/trajectory.csv."""
+    if len(spec.load_cases) == 1:
+        return _case_overrides(spec, spec.load_cases[0], Path(out_dir) / TRAJECTORY_FILE, resume=resume)
     if any(k == "trajectory" or k.startswith("trajectory.") for k in spec.keys):
         return {}
     if _reference_kind(spec) != TIME_OPTIMAL:
@@ -40,6 +46,33 @@ def reference_trajectory(spec, out_dir, *, resume: bool) -> dict:
             write_trajectory_csv(tmp, *sample_cycle(robot.trajectory(cycles=1), rate_hz))
     return {"trajectory": {"kind": FILE, "path": str(path.resolve()),
                            "cycles": int(robot.trajectory_spec.get("cycles", 1))}}
+
+
+def case_trajectory_file(name: str) -> str:
+    """The stored reference trajectory of load case `name` in a study of several cases."""
+    return f"trajectory_{name}.csv"
+
+
+def reference_load_cases(spec, out_dir, *, resume: bool) -> list[tuple[LoadCase, dict]]:
+    """(case, robot overrides of that case for every configuration) of each of spec.load_cases, a
+    time-optimal case planned for the reference configuration into DIR/trajectory_<case>.csv (or,
+    resumed, that file reused)."""
+    return [(case, _case_overrides(spec, case, Path(out_dir) / case_trajectory_file(case.name), resume=resume))
+            for case in spec.load_cases]
+
+
+def _case_overrides(spec, case: LoadCase, path: Path, *, resume: bool) -> dict:
+    over = case_overrides(case)
+    if trajectory_kind(case.trajectory) != TIME_OPTIMAL:
+        return over             # the same for every configuration as it is
+    robot = load_robot(str(spec.robot_path) if spec.robot_path else None, {**spec.reference_overrides(), **over})
+    if not (resume and path.is_file()):
+        rate_hz = float(spec.rate_hz or robot.sim.rate_hz) * robot.sim.substeps
+        with atomic_output(path) as tmp:
+            write_trajectory_csv(tmp, *sample_cycle(robot.trajectory(cycles=1), rate_hz))
+    over["trajectory"] = {"kind": FILE, "path": str(path.resolve()),
+                          "cycles": int(case.trajectory.get("cycles", 1))}
+    return over
 
 
 def _reference_kind(spec) -> str | None:
@@ -56,4 +89,4 @@ def _reference_kind(spec) -> str | None:
     return trajectory_kind(traj) if isinstance(traj, dict) else None
 
 
-__all__ = ["TRAJECTORY_FILE", "reference_trajectory"]
+__all__ = ["TRAJECTORY_FILE", "case_trajectory_file", "reference_load_cases", "reference_trajectory"]

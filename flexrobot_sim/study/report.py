@@ -81,8 +81,7 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
           f"{result.counts.get('ok', 0)} simulated, {result.counts.get('skipped', 0)} skipped, "
           f"{result.counts.get('error', 0)} failed" +
           (f", {result.counts['missing']} missing" if result.counts.get("missing") else ""),
-          "- load case: the robot file's representative trajectory q_d(t) (jerk-limited, planned from "
-          "kinematic limits, so every configuration follows the same q_d(t)); cycles: "
+          _load_case_line(spec) + "; cycles: "
           + (str(spec.cycles) if spec.cycles else "as in the robot file")
           + f" after {spec.warmup_cycles} warm-up cycle(s), the last analysed as the periodic steady state "
           "(damage per cycle, lifetime = t_cycle / D_cycle); output rate: "
@@ -104,6 +103,11 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
             L += [f"![{cap}]({rel[key]})", "", f"*{cap}*", ""]
     L += ["## Pareto candidates", ""]
     L += _table(result, result.candidates, fatigue=True) if result.candidates else ["(none)"]
+    if spec.multi_case and result.candidates:
+        L += ["", "### Each load case of the candidates", "",
+              "J_osc and lifetime of each case alone (columns `J_osc_m@<case>`, `lifetime_h@<case>` of "
+              "results.csv); the design's J_osc is the maximum over the cases, its lifetime the duty-cycle mix.", ""]
+        L += _case_table(result, result.candidates)
     L += ["", "## All configurations", ""]
     L += _table(result, result.rows, fatigue=True)
     skipped = [r for r in result.rows if r.status == "skipped"]
@@ -120,9 +124,34 @@ def render_report(result: StudyResult, figures: dict[str, Path], out_dir: Path) 
               "A point whose largest von Mises stress sqrt(sigma^2 + 3 tau^2) exceeds R_m fails statically "
               "(lifetime 0); above R_e it yields and the elastic fatigue assessment does not hold.", ""]
         L += [f"- c={r.c}: {r.note}" for r in noted]
-    L += ["", "Per-configuration runs: `runs/cNN.mcap` (same MCAP as `flexrobot simulate -o`); all numbers: "
+    runs = "`runs/cNN/<case>.mcap`, one per load case" if spec.multi_case else "`runs/cNN.mcap`"
+    L += ["", f"Per-configuration runs: {runs} (same MCAP as `flexrobot simulate -o`); all numbers: "
           "`results.csv` (SI units).", ""]
     return "\n".join(L)
+
+
+def _load_case_line(spec) -> str:
+    if not spec.multi_case:
+        return ("- load case: the robot file's representative trajectory q_d(t) (jerk-limited, planned from "
+                "kinematic limits, so every configuration follows the same q_d(t))")
+    cases = ", ".join(f"{c.name} ({c.trajectory.get('kind', 'double_s')}, {100 * c.share:g} %)"
+                      for c in spec.load_cases)
+    return (f"- load cases (duty cycle): {cases}; each planned once for the reference configuration and run by "
+            "every configuration; J_osc and every criterion = the maximum over the cases; lifetime = "
+            "1 / max_p sum_i s_i D_i,p / t_i (Palmgren-Miner over the operating time)")
+
+
+def _case_table(result: StudyResult, rows: list[Row]) -> list[str]:
+    names = [c.name for c in result.spec.load_cases]
+    head = ["c", *(f"J_osc@{n} [mm]" for n in names), *(f"lifetime@{n} [h]" for n in names), "lifetime mix [h]"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        josc = [r.cases.get(n, {}).get("J_osc_m") for n in names]
+        life = [r.cases.get(n, {}).get("lifetime_h") for n in names]
+        cells = [str(r.c), *(_num(None if v is None else v * 1e3, ".4g") for v in josc),
+                 *("" if v is None else ("infinite" if math.isinf(v) else f"{v:.4g}") for v in life), _life(r)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def write_report(result: StudyResult, path: Path, figures: dict[str, Path], out_dir: Path) -> Path:

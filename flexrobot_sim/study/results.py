@@ -4,6 +4,12 @@ J_m = (m(p)/m_0 - 1) 100 % and J_osc = max_t |Delta r_E| (paper sec. 3.2), with 
 criteria of criteria.py; the candidates are the Pareto set of the study's objectives (default
 (J_m, J_osc_pos_max), all minimised, eq. (3)); the final design is the lightest candidate whose
 estimated lifetime meets the required life (sec. 5.2).
+
+A study of several load cases (spec.multi_case) rates each configuration by its worst case:
+J_osc_m and every other criterion column is the maximum over the cases, lifetime_h the duty-cycle
+mix of the cases (fatigue_stage); each case's own values follow the usual columns as
+`<column>@<case>` (CASE_COLUMNS: J_osc_m, the other criteria, t_task_s, lifetime_h of the case
+alone), so a single-case study's results.csv is unchanged.
 """
 
 import csv
@@ -25,6 +31,8 @@ from flexrobot_sim.study.spec import Configuration, StudySpec, plain
 CRITERIA_COLUMNS = tuple(CRITERIA[n].column for n in RUN_CRITERIA if CRITERIA[n].column != "J_osc_m")
 FIXED_COLUMNS = ("mass_kg", "J_m_percent", "J_osc_m", "pareto", "lifetime_h", "chosen", "status",
                  "t_task_s", "critical_point", "utilisation", "note", *CRITERIA_COLUMNS)
+# per load case of a study of several cases, as `<column>@<case>` after FIXED_COLUMNS
+CASE_COLUMNS = ("J_osc_m", *CRITERIA_COLUMNS, "t_task_s", "lifetime_h")
 
 
 @dataclass
@@ -52,6 +60,7 @@ class Row:
     J_residual_m: float | None = None
     t_settle_s: float | None = None
     J_elastic_m: float | None = None
+    cases: dict = field(default_factory=dict)   # several load cases: {case: {CASE_COLUMNS column: value}}
 
     @property
     def ok(self) -> bool:
@@ -68,6 +77,10 @@ class Row:
         for col, v in (stored.get("criteria") or {}).items():
             if col in CRITERIA_COLUMNS and v is not None:
                 setattr(self, col, float(v))
+        for case in stored.get("cases") or ():
+            values = {"J_osc_m": case.get("J_osc_m"), "t_task_s": case.get("t_task_s"),
+                      **{k: v for k, v in (case.get("criteria") or {}).items() if k in CRITERIA_COLUMNS}}
+            self.cases.setdefault(case["name"], {}).update(values)
 
     def take_fatigue(self, f: dict) -> None:
         """Fill the lifetime, critical point and utilisation from its committed fatigue row."""
@@ -79,6 +92,17 @@ class Row:
             u = crit.get("utilisation")
             self.utilisation = float(u) if u is not None and math.isfinite(u) else None
             self.note = fatigue_note(f["points"]) or self.note
+            for name, life_s in case_lifetimes_s(f["points"]).items():
+                self.cases.setdefault(name, {})["lifetime_h"] = life_s / 3600.0
+
+
+def case_lifetimes_s(points: list[dict]) -> dict[str, float]:
+    """{case: its lifetime alone (min over the points, s)} of a duty-cycle fatigue row's points."""
+    out = {}
+    for p in points:
+        for case in p.get("cases") or ():
+            out[case["name"]] = min(out.get(case["name"], math.inf), case["lifetime_s"])
+    return out
 
 
 @dataclass
@@ -212,8 +236,15 @@ def csv_value(v) -> str:
     return str(v)
 
 
+def case_columns(spec: StudySpec) -> list[str]:
+    """The per-case columns `<column>@<case>` ([] for a single-case study)."""
+    if not spec.multi_case:
+        return []
+    return [f"{col}@{case.name}" for case in spec.load_cases for col in CASE_COLUMNS]
+
+
 def columns(spec: StudySpec) -> list[str]:
-    return ["c", *spec.keys, *FIXED_COLUMNS]
+    return ["c", *spec.keys, *FIXED_COLUMNS, *case_columns(spec)]
 
 
 def to_csv(result: StudyResult) -> str:
@@ -225,7 +256,9 @@ def to_csv(result: StudyResult) -> str:
         w.writerow([r.c, *(csv_value(r.params[k]) for k in result.spec.keys), csv_value(r.mass_kg),
                     csv_value(r.J_m_percent), csv_value(r.J_osc_m), int(r.pareto), csv_value(r.lifetime_h),
                     int(r.chosen), r.status, csv_value(r.t_task_s), csv_value(r.critical_point), csv_value(r.utilisation),
-                    csv_value(r.note), *(csv_value(getattr(r, col)) for col in CRITERIA_COLUMNS)])
+                    csv_value(r.note), *(csv_value(getattr(r, col)) for col in CRITERIA_COLUMNS),
+                    *(csv_value(r.cases.get(case.name, {}).get(col)) for case in result.spec.load_cases
+                      for col in CASE_COLUMNS if result.spec.multi_case)])
     return buf.getvalue()
 
 

@@ -28,7 +28,7 @@ from flexrobot_sim.review.live import LiveStudyLogger
 from flexrobot_sim.study import evaluate as _evaluate
 from flexrobot_sim.study import fatigue_stage as _fatigue
 from flexrobot_sim.study.evaluate import error_status, run_name
-from flexrobot_sim.study.reference_trajectory import reference_trajectory
+from flexrobot_sim.study.reference_trajectory import reference_load_cases, reference_trajectory
 from flexrobot_sim.study.report import write_report
 from flexrobot_sim.study.results import StudyResult, assemble, write_csv
 from flexrobot_sim.study.spec import StudySpec, grid
@@ -229,12 +229,28 @@ def make_executor(workers: int | None = None, scheduler: str | None = None):
     return DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
 
 
-def _sim_task(spec: StudySpec, out_dir: Path, cfg, total: int, load_case: dict | None = None) -> dict:
-    # load_case: the reference configuration's trajectory, shared by all (reference_trajectory)
-    return dict(c=cfg.c, params=cfg.params, overrides={**spec.overrides(cfg.params), **(load_case or {})},
+def _sim_task(spec: StudySpec, out_dir: Path, cfg, total: int, load_case: dict | None = None,
+              cases: list | None = None) -> dict:
+    # load_case: the reference configuration's trajectory, shared by all (reference_trajectory);
+    # cases: [(LoadCase, overrides)] of a study of several load cases (reference_load_cases)
+    run = f"runs/{run_name(cfg.c, total)}"
+    task = dict(c=cfg.c, params=cfg.params, overrides={**spec.overrides(cfg.params), **(load_case or {})},
                 robot_path=str(spec.robot_path) if spec.robot_path else None, out_dir=str(out_dir),
-                mcap=f"runs/{run_name(cfg.c, total)}", cycles=spec.cycles, rate_hz=spec.rate_hz,
+                mcap=run, cycles=spec.cycles, rate_hz=spec.rate_hz,
                 warmup_cycles=spec.warmup_cycles, settle_tol_m=spec.settle_tol_m)
+    if cases:       # runs/cNN/<case>.mcap
+        task["mcap"] = run.removesuffix(".mcap")
+        task["cases"] = [dict(name=case.name, share=case.share, overrides=over, mcap=f"{task['mcap']}/{case.name}.mcap")
+                         for case, over in cases]
+    return task
+
+
+def _fatigue_task(spec: StudySpec, out_dir: Path, r, stored: dict) -> dict:
+    task = dict(c=r.c, out_dir=str(out_dir), mcap=r.mcap, point_materials=stored["point_materials"],
+                angles_deg=list(spec.angles_deg), haigh=spec.haigh, miner=spec.miner)
+    if stored.get("cases"):     # several load cases: their duty-cycle mix
+        task["cases"] = [dict(name=c["name"], share=c["share"], mcap=c["mcap"]) for c in stored["cases"]]
+    return task
 
 
 def _run_stage(executor, fn, tasks: list[dict], progress: Progress, title: str, on_result,
@@ -323,7 +339,7 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
     with executor:       # connect first: an unreachable scheduler leaves no study behind
         store = StudyStore.open(out_dir, spec.spec_hash(), spec.canonical, resume=resume)
         try:
-            for stale in (out_dir / "runs").glob(".*.part"):    # from a run killed while writing its MCAP
+            for stale in (out_dir / "runs").glob("**/.*.part"):    # from a run killed while writing its MCAP
                 stale.unlink(missing_ok=True)
             m0 = store.get_meta("m0_kg")
             if m0 is None:
@@ -344,8 +360,12 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
                     put_config(dict(c=cfg.c, params=cfg.params, status="skipped",
                                     note=f"constraint {cfg.skipped_by}"))
             pending = [cfg for cfg in configs if cfg.skipped_by is None and cfg.c not in done]
-            load_case = reference_trajectory(spec, out_dir, resume=resume) if pending else {}
-            todo = [_sim_task(spec, out_dir, cfg, len(configs), load_case) for cfg in pending]
+            load_case, cases = {}, None
+            if pending and spec.multi_case:
+                cases = reference_load_cases(spec, out_dir, resume=resume)
+            elif pending:
+                load_case = reference_trajectory(spec, out_dir, resume=resume)
+            todo = [_sim_task(spec, out_dir, cfg, len(configs), load_case, cases) for cfg in pending]
             n_skip = sum(c.skipped_by is not None for c in configs)
             progress.log(f"study {spec.name!r}: {len(configs)} configurations, {n_skip} skipped by "
                          f"constraints, {len(configs) - n_skip - len(todo)} already done, {len(todo)} to simulate"
@@ -355,9 +375,7 @@ def _run_study(spec, out_dir, configs, executor, resume, progress, evaluate_fn, 
             stored = store.configs()
             result = assemble(spec, configs, stored, store.fatigue(), m0)
             have = store.fatigue()
-            ftasks = [dict(c=r.c, out_dir=str(out_dir), mcap=r.mcap, point_materials=stored[r.c]["point_materials"],
-                           angles_deg=list(spec.angles_deg), haigh=spec.haigh, miner=spec.miner)
-                      for r in result.candidates if r.c not in have]
+            ftasks = [_fatigue_task(spec, out_dir, r, stored[r.c]) for r in result.candidates if r.c not in have]
             if ftasks:
                 progress.log(f"Pareto candidates: {', '.join(str(r.c) for r in result.candidates)}; "
                              f"fatigue (Algorithm 2) on {len(ftasks)}")

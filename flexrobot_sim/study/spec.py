@@ -4,8 +4,14 @@ A study varies robot parameters by dotted key (the same keys as ``flexrobot simu
 over a full-factorial grid. Configurations are numbered as in the paper's Fig. 3,
 c = k1 + n1 k2 + n1 n2 k3 + ... + 1, the first axis varying fastest (for 6 x 6:
 c = k1 + 6 k2 + 1). Constraints eliminate configurations before anything is simulated.
+
+The load cases: ``study.load_cases`` (a list of {name, trajectory, share}, flexrobot_sim.load_case)
+replaces the robot file's trajectory / load_cases; without it the robot file's ``load_cases`` (of
+the reference configuration) are the study's.  With two or more cases every configuration runs
+each of them (StudySpec.load_cases); a study of load_cases varies no trajectory or load_cases key.
 """
 
+import copy
 import hashlib
 import itertools
 import json
@@ -20,6 +26,8 @@ from flexrobot_common.errors import UserError
 from flexrobot_common.paths import config_file
 from flexrobot_common.yaml_file import read_yaml
 from flexrobot_sim import criteria as _criteria
+from flexrobot_sim.load_case import LoadCase, parse_load_cases
+from flexrobot_sim.robot import DEFAULT_ROBOT, apply_override
 from flexrobot_sim.study.expr import Expression, parse_expression
 
 DEFAULT_STUDY = "study.yaml"
@@ -27,7 +35,7 @@ DEFAULT_STUDY = "study.yaml"
 DISPLAY_UNITS = {"m": 1.0, "mm": 1e3, "cm": 1e2, "kg": 1.0, "g": 1e3, "rad": 1.0,
                  "deg": 180.0 / math.pi, "Pa": 1.0, "MPa": 1e-6, "GPa": 1e-9, "": 1.0}
 _TOP_KEYS = {"name", "description", "robot", "set", "parameters", "reference", "constraints",
-             "simulate", "fatigue", "optimize", "objectives"}   # optimize: read by flexrobot_sim.optimize.space
+             "simulate", "fatigue", "optimize", "objectives", "load_cases"}   # optimize: read by flexrobot_sim.optimize.space
 _AXIS_KEYS = {"key", "values", "linspace", "label", "unit"}
 _SIM_KEYS = {"cycles", "rate_hz", "warmup_cycles", "settle_tol_m"}
 # cycles simulated before those analysed: the first cycle starts from rest, the second still
@@ -85,7 +93,14 @@ class StudySpec:
     miner: str = "original"
     objectives: tuple[str, ...] = _criteria.DEFAULT_OBJECTIVES   # criteria.CRITERIA names, minimised
     settle_tol_m: float = _criteria.DEFAULT_SETTLE_TOL_M          # settling band of t_settle
+    # the load cases (study file's, else the robot file's); two or more: every configuration runs each
+    load_cases: tuple[LoadCase, ...] = ()
     canonical: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def multi_case(self) -> bool:
+        """Two or more load cases: runs/cNN/<case>.mcap, per-case columns, duty-cycle lifetime."""
+        return len(self.load_cases) >= 2
 
     @property
     def keys(self) -> list[str]:
@@ -253,6 +268,27 @@ def _axis(raw, i: int) -> Axis:
     return Axis(key=key, values=values, label=str(raw.get("label") or key), unit=unit)
 
 
+def is_load_case_key(key: str) -> bool:
+    """A dotted key that sets (part of) the load case: trajectory... or load_cases..."""
+    return any(key == k or key.startswith(k + ".") for k in ("trajectory", "load_cases"))
+
+
+def _robot_load_cases(robot_path: Path | None, overrides: dict) -> tuple[LoadCase, ...]:
+    """The robot file's load_cases with the study's load-case overrides applied (not building, or
+    failing on, the whole robot: validate_spec does that)."""
+    p = robot_path if robot_path is not None else config_file(DEFAULT_ROBOT)
+    raw = read_yaml(p, "robot")
+    if not isinstance(raw, dict) or raw.get("load_cases") is None:
+        return ()
+    part = {"load_cases": copy.deepcopy(raw["load_cases"])}
+    for key, value in overrides.items():
+        if key == "load_cases" or key.startswith("load_cases."):
+            apply_override(part, key, plain(value))
+    if part["load_cases"] is None:
+        return ()
+    return parse_load_cases(part["load_cases"], "load_cases", base_dir=Path(p).parent)
+
+
 def parse_study(data, source: Path | None = None) -> StudySpec:
     """A StudySpec from the parsed YAML document (top-level mapping ``study:``)."""
     if not isinstance(data, Mapping) or "study" not in data or len(data) != 1:
@@ -281,6 +317,19 @@ def parse_study(data, source: Path | None = None) -> StudySpec:
         raise UserError("study.constraints must be a list of expressions")
     known = set(keys) | set(fixed)
     constraints = tuple(parse_expression(c, known) for c in raw_constraints)
+    study_cases = () if s.get("load_cases") is None else parse_load_cases(s["load_cases"], "study.load_cases",
+                                                                              base_dir=base)
+    if study_cases:
+        bad = next((k for k in [*fixed, *reference, *keys] if is_load_case_key(k)), None)
+        if bad is not None:
+            raise UserError(f"study.load_cases replaces the robot's load case, so {bad!r} cannot be set too "
+                            f"(write it into the cases' trajectories)")
+    load_cases = study_cases or _robot_load_cases(robot_path, {**fixed, **reference})
+    if load_cases:
+        bad = next((k for k in keys if is_load_case_key(k)), None)
+        if bad is not None:
+            raise UserError(f"study parameter {bad!r}: a study of load_cases cannot vary the load case (each "
+                            f"case is planned once for the reference configuration)")
     sim = _mapping(s.get("simulate"), "study.simulate")
     _unknown(sim, _SIM_KEYS, "study.simulate")
     fat = _mapping(s.get("fatigue"), "study.fatigue")
@@ -308,13 +357,17 @@ def parse_study(data, source: Path | None = None) -> StudySpec:
         objectives=_objectives(s.get("objectives")),
         settle_tol_m=_criteria.check_settle_tol(sim.get("settle_tol_m", _criteria.DEFAULT_SETTLE_TOL_M),
                                                 "study.simulate.settle_tol_m"),
+        load_cases=load_cases,
     )
     robot_file = robot_path if robot_path is not None else config_file("robot.yaml")
     robot_sha = hashlib.sha256(robot_file.read_bytes()).hexdigest() if robot_file.is_file() else None
     canonical = {
         k: v for k, v in spec_kwargs.items()
-        if k not in ("source", "robot_path", "axes", "constraints", "description", "objectives", "settle_tol_m")
+        if k not in ("source", "robot_path", "axes", "constraints", "description", "objectives", "settle_tol_m",
+                     "load_cases")
     }
+    if study_cases:         # the robot file's cases are in its hash; old studies have neither
+        canonical["load_cases"] = [c.to_dict() for c in study_cases]
     # hashed only when not the default, so a study started before these keys existed still resumes
     if spec_kwargs["objectives"] != _criteria.DEFAULT_OBJECTIVES:
         canonical["objectives"] = list(spec_kwargs["objectives"])

@@ -41,6 +41,10 @@ CREATE TABLE IF NOT EXISTS criteria (
     c INTEGER PRIMARY KEY,
     values_si TEXT NOT NULL        -- JSON {results column: SI value} of the run's quality criteria
 );
+CREATE TABLE IF NOT EXISTS load_cases (
+    c INTEGER PRIMARY KEY,
+    cases TEXT NOT NULL            -- JSON [{name, share, mcap, J_osc_m, t_task_s, criteria}] (several cases)
+);
 """
 
 
@@ -120,17 +124,25 @@ class StudyStore:
             if row.get("criteria"):      # in the same transaction: a row never lacks its criteria
                 self.con.execute("INSERT OR REPLACE INTO criteria (c, values_si) VALUES (?, ?)",
                                  (int(row["c"]), json.dumps(row["criteria"], sort_keys=True)))
+            if row.get("cases"):         # a study of several load cases: each case's own values
+                self.con.execute("INSERT OR REPLACE INTO load_cases (c, cases) VALUES (?, ?)",
+                                 (int(row["c"]), json.dumps(row["cases"], sort_keys=True)))
+            else:
+                self.con.execute("DELETE FROM load_cases WHERE c = ?", (int(row["c"]),))
 
     def configs(self) -> dict[int, dict]:
-        """Every committed configuration, by c, with its run criteria ({} where none were stored)."""
+        """Every committed configuration, by c, with its run criteria ({} where none were stored) and
+        its load cases' own values ([] for a single-case study)."""
         out = {}
         cur = self.con.execute("SELECT configs.c, params, status, mass_kg, J_osc_m, t_task_s, mcap, points, "
-                               "note, wall_s, criteria.values_si FROM configs LEFT JOIN criteria "
-                               "ON criteria.c = configs.c ORDER BY configs.c")
-        for c, params, status, mass, josc, ttask, mcap, points, note, wall, crit in cur:
+                               "note, wall_s, criteria.values_si, load_cases.cases FROM configs LEFT JOIN criteria "
+                               "ON criteria.c = configs.c LEFT JOIN load_cases ON load_cases.c = configs.c "
+                               "ORDER BY configs.c")
+        for c, params, status, mass, josc, ttask, mcap, points, note, wall, crit, cases in cur:
             out[c] = dict(c=c, params=json.loads(params), status=status, mass_kg=mass, J_osc_m=josc,
                           t_task_s=ttask, mcap=mcap, point_materials=json.loads(points or "{}"),
-                          note=note, wall_s=wall, criteria=json.loads(crit) if crit else {})
+                          note=note, wall_s=wall, criteria=json.loads(crit) if crit else {},
+                          cases=json.loads(cases) if cases else [])
         return out
 
     # fatigue of the candidates ---------------------------------------------------------------

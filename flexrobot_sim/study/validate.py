@@ -1,7 +1,9 @@
 """Check a study against the robot before anything runs: every study parameter must be a key
-of the robot description (one clear UserError naming it otherwise)."""
+of the robot description, and every load case of the study must fit the reference robot (one
+clear UserError naming it otherwise)."""
 
 from flexrobot_common.errors import UserError
+from flexrobot_sim.load_case import case_overrides
 from flexrobot_sim.robot import load_robot
 from flexrobot_sim.study.spec import StudySpec
 
@@ -13,6 +15,11 @@ def validate_spec(spec: StudySpec) -> None:
         load_robot(robot, ref)
     except UserError as exc:
         raise UserError(f"study reference configuration: {exc}") from None
+    for case in spec.load_cases:
+        try:
+            load_robot(robot, {**ref, **case_overrides(case)})
+        except UserError as exc:
+            raise UserError(f"study load case {case.name!r}: {exc}") from None
     for axis in spec.axes:
         try:
             load_robot(robot, {**ref, axis.key: axis.values[0]})
