@@ -11,8 +11,10 @@ Prints, in one run:
      simulation), for two batch sizes: stress samples/s, against the 20,000 samples/s target;
   4. encoding a stress batch: flexrobot's CDR encoder against rclpy typed messages + serialize;
   5. the arm markers (markers.py): building and encoding a display frame in-process, and the sim
-     chain of 2. with markers at the default 30 Hz against marker_rate_hz 0, alternating runs
-     (--only markers runs just this part).
+     chain of 2. with markers at the default 30 Hz against marker_rate_hz 0 in --repeat interleaved
+     pairs (ABBA order): the median of the per-pair ratios of the throughput and of the CPU seconds
+     per simulated second of each process (sim_node, recorder, fatigue node; from the sim's start
+     line to the process's exit, /proc and the child's rusage) (--only markers runs just this part).
 
 Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N] [--timeout S] [--repeat N]
        [--only markers]
@@ -313,10 +315,27 @@ def centre_line_s() -> float:
     return (time.perf_counter() - t0) / 200
 
 
-def marker_chain_rate(env, work, cycles: int, marker_rate_hz: float) -> float:
-    """sim_node -> recorder + fatigue_node (every subscriber matched before the start): the sim's
-    own samples / wall s (its end log line; reliable keep-all publishers wait for the slowest
-    reader, so this is the chain's rate)."""
+def reap(proc, timeout_s: float = 900.0) -> float:
+    """Wait for a child to end (wait4, like Popen.wait) and return the CPU seconds (user + system,
+    all threads) it used in its whole life, from its rusage."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid == proc.pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            return usage.ru_utime + usage.ru_stime
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise RuntimeError(f"{proc.log_path.stem} did not end within {timeout_s:g} s")
+        time.sleep(0.02)
+
+
+def marker_chain_run(env, work, cycles: int, marker_rate_hz: float) -> dict:
+    """sim_node -> recorder + fatigue_node (every subscriber matched before the start). Returns
+    the sim's own samples / wall s (its end log line; reliable keep-all publishers wait for the
+    slowest reader, so this is the chain's rate), its simulated s, and the CPU s each process
+    used from the sim's "simulating" line to its exit (/proc/<pid>/stat at the line, the
+    child's rusage at the end: the start-up of the processes is left out)."""
     out = work / "markers.mcap"
     rec = start("recorder_node", {"output": str(out)}, env, work)
     fat = start("fatigue_node", {"miner": "elementary", "publish_rate_hz": 10.0}, env, work)
@@ -324,40 +343,57 @@ def marker_chain_rate(env, work, cycles: int, marker_rate_hz: float) -> float:
         f"{t}=1" for t in topics.SIM_TOPICS if t not in (topics.STRESS, topics.TASK_CYCLE)]
     sim = start("sim_node", {"real_time_factor": 0.0, "wait_for_subscribers": wait, "cycles": cycles,
                              "marker_rate_hz": marker_rate_hz, "wait_timeout_s": 120.0}, env, work)
+    procs = {"sim_node": sim, "recorder_node": rec, "fatigue_node": fat}
+    cpu0 = None
     try:
-        sim.wait(900)
+        deadline = time.monotonic() + 900
+        while cpu0 is None and sim.poll() is None and time.monotonic() < deadline:
+            if log_has(sim, "simulating"):
+                cpu0 = {k: cpu_s(p) for k, p in procs.items()}
+            else:
+                time.sleep(0.02)
+        if cpu0 is None:
+            raise RuntimeError(f"sim_node never started simulating: {sim.log_path.read_text()[-2000:]}")
+        cpu = {"sim_node": reap(sim) - cpu0["sim_node"]}
         text = sim.log_path.read_text()
         m = re.search(r"simulated ([\d.]+) s in ([\d.]+) s wall .*?, (\d+) samples", text)
         if m is None:
             raise RuntimeError(f"sim_node did not finish: {text[-2000:]}")
+        for k in ("recorder_node", "fatigue_node"):
+            procs[k].send_signal(signal.SIGINT)
+        for k in ("recorder_node", "fatigue_node"):
+            cpu[k] = reap(procs[k], 60.0) - cpu0[k]
     finally:
-        stop_all([sim, rec, fat])
-    return int(m.group(3)) / float(m.group(2))
+        stop_all([p for p in procs.values() if p.returncode is None])
+    sim_s = float(m.group(1))
+    return {"rate": int(m.group(3)) / float(m.group(2)), "sim_s": sim_s,
+            "cpu_per_sim_s": {k: v / sim_s for k, v in cpu.items()}}
 
 
 def bench_marker_share(cycles: int, repeat: int = 5) -> tuple[float, float, float]:
-    """In process, min of `repeat` (robust to a loaded machine): wall s of simulating `cycles` task
-    cycles in sim_node's chunks, of encoding them into the messages without markers, and with them."""
+    """In process, the median of `repeat` (CPU s, time.process_time: steadier than wall time on a
+    shared machine): simulating `cycles` task cycles in sim_node's chunks, encoding them into the
+    messages without markers, and with them (the two encodings alternate)."""
     from flexrobot_sim import streams
     from flexrobot_sim.markers import MarkerSettings, MarkerStream
     from flexrobot_sim.robot import load_robot
     from flexrobot_sim.simulate import stream
 
     robot = load_robot()
-    best = {"sim": np.inf, "off": np.inf, "on": np.inf}
-    for _ in range(repeat):
-        t0 = time.perf_counter()
+    runs = {"sim": [], "off": [], "on": []}
+    for k in range(repeat):
+        t0 = time.process_time()
         chunks = list(stream(robot, chunk_s=CHUNK_S, cycles=cycles))
-        best["sim"] = min(best["sim"], time.perf_counter() - t0)
-        for key in ("off", "on"):
+        runs["sim"].append(time.process_time() - t0)
+        for key in (("off", "on") if k % 2 == 0 else ("on", "off")):
             frames = MarkerStream.for_run(chunks[0].robot_yaml, MarkerSettings()) if key == "on" else None
             enc = streams.SimStreamEncoder.from_result(chunks[0], markers=frames)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for c in chunks:
                 enc.encode(c)
             enc.encode(None, final=True)
-            best[key] = min(best[key], time.perf_counter() - t0)
-    return best["sim"], best["off"], best["on"]
+            runs[key].append(time.process_time() - t0)
+    return tuple(float(np.median(runs[k])) for k in ("sim", "off", "on"))
 
 
 def bench_markers(args, base, work) -> None:
@@ -367,19 +403,39 @@ def bench_markers(args, base, work) -> None:
           f"{per_frame * 30 * 1e6 / 1000:.2f} us per 1 kHz sample at 30 Hz; one kinematics.centre_line call "
           f"(the geometry alone, per frame) {cl * 1e6:.0f} us on this machine now")
     sim_s, off_s, on_s = bench_marker_share(args.cycles)
-    print(f"  in sim_node's process (min of 5): simulate {sim_s:.3f} s + encode {off_s:.3f} s; markers add "
+    print(f"  in sim_node's process (CPU s, median of 5): simulate {sim_s:.3f} s + encode {off_s:.3f} s; markers add "
           f"{on_s - off_s:.3f} s = {(on_s - off_s) / (sim_s + off_s) * 100:.1f} % of simulate + encode "
           f"(before DDS publishing)")
-    on, off = [], []
-    for k in range(args.repeat):                  # alternating: the machine's load drifts
-        for rate_hz, out in ((30.0, on), (0.0, off)):
-            rate = marker_chain_rate(env_for(base + 1), work, args.cycles, rate_hz)
-            out.append(rate)
+    runs = {30.0: [], 0.0: []}
+    for k in range(args.repeat):
+        # pairs in ABBA order (on, off, off, on, ...): a load drifting across a pair cancels in its ratio
+        order = (30.0, 0.0) if k % 2 == 0 else (0.0, 30.0)
+        for rate_hz in order:
+            r = marker_chain_run(env_for(base + 1), work, args.cycles, rate_hz)
+            runs[rate_hz].append(r)
+            c = r["cpu_per_sim_s"]
             print(f"  markers {'on (30 Hz)' if rate_hz else 'off':10s} run {k + 1}/{args.repeat}: "
-                  f"{rate:,.0f} samples/s through sim_node -> recorder + fatigue_node")
-    m_on, m_off = sorted(on)[len(on) // 2], sorted(off)[len(off) // 2]
-    print(f"sim chain with markers at 30 Hz: median {m_on:,.0f} against {m_off:,.0f} samples/s without "
-          f"({(m_on / m_off - 1) * 100:+.1f} %; budget -5 %)")
+                  f"{r['rate']:,.0f} samples/s; CPU s per sim s: sim_node {c['sim_node']:.3f}, recorder "
+                  f"{c['recorder_node']:.3f}, fatigue {c['fatigue_node']:.3f}", flush=True)
+    on, off = runs[30.0], runs[0.0]
+
+    def med(values):
+        return float(np.median(values))
+
+    rate_ratio = [a["rate"] / b["rate"] for a, b in zip(on, off, strict=True)]
+    print(f"sim chain with markers at 30 Hz against without, {args.repeat} interleaved pairs (median of the "
+          f"per-pair ratios, [min, max]):")
+    print(f"  throughput: x{med(rate_ratio):.3f} [{min(rate_ratio):.3f}, {max(rate_ratio):.3f}] "
+          f"({(med(rate_ratio) - 1) * 100:+.1f} %; budget -5 %); medians {med([r['rate'] for r in on]):,.0f} "
+          f"against {med([r['rate'] for r in off]):,.0f} samples/s")
+    for k in ("sim_node", "recorder_node", "fatigue_node"):
+        ratio = [a["cpu_per_sim_s"][k] / b["cpu_per_sim_s"][k] for a, b in zip(on, off, strict=True)]
+        print(f"  {k} CPU s per sim s: x{med(ratio):.3f} [{min(ratio):.3f}, {max(ratio):.3f}] "
+              f"({(med(ratio) - 1) * 100:+.1f} %); medians {med([r['cpu_per_sim_s'][k] for r in on]):.3f} "
+              f"against {med([r['cpu_per_sim_s'][k] for r in off]):.3f}")
+    total = [sum(a["cpu_per_sim_s"].values()) / sum(b["cpu_per_sim_s"].values()) for a, b in zip(on, off, strict=True)]
+    print(f"  the three processes together, CPU s per sim s: x{med(total):.3f} [{min(total):.3f}, {max(total):.3f}] "
+          f"({(med(total) - 1) * 100:+.1f} %)")
 
 
 def main():

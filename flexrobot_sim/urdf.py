@@ -41,11 +41,11 @@ import yaml
 
 from flexrobot_common.errors import UserError
 from flexrobot_common.paths import config_file
-from flexrobot_common.yaml_file import read_yaml
+from flexrobot_common.yaml_file import dump_yaml, parse_yaml, read_yaml
 from flexrobot_fatigue.material import get_material
 
 from .dynamics.section import make_section
-from .robot import DEFAULT_ROBOT, Robot
+from .robot import DEFAULT_ROBOT, Robot, parse_robot
 
 EXTENSION_NS = "urn:flexrobot:urdf-extension:1"
 EXTENSION_TAG = f"{{{EXTENSION_NS}}}extension"
@@ -351,13 +351,20 @@ def export_urdf(robot: Robot, *, base_dir: Path | None = None, extension: bool =
     ET.SubElement(root, "link", name=TOOL_LINK)
     if extension:
         ext = ET.SubElement(root, EXTENSION_TAG, format=str(EXTENSION_FORMAT))
-        ext.text = "\n" + yaml.safe_dump(extension_document(robot, _materials_path(robot, base_dir)),
+        ext.text = "\n" + dump_yaml(extension_document(robot, _materials_path(robot, base_dir)),
                                          sort_keys=False, default_flow_style=None)
     ET.indent(root)
     head = ("<?xml version=\"1.0\" encoding=\"utf-8\"?>\n<!-- flexrobot urdf export: the rigid chain (elastic "
             "links as rigid tubes)" + ("; gearboxes, sections and the load case in the extension element" if extension
                                        else "") + " -->\n")
     return head + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def run_urdf(robot_yaml: str) -> str:
+    """export_urdf of a run's robot description (SimResult.robot_yaml, META_RUN robot_yaml): the
+    /robot_description a run file carries (bag.write_run_mcap), equal to sim_node's for the same
+    robot; a UserError when the text is no valid robot description."""
+    return export_urdf(parse_robot(parse_yaml(robot_yaml)))
 
 
 def _materials_path(robot: Robot, base_dir: Path | None) -> str | None:
@@ -493,7 +500,7 @@ def _parse_extension(root, source: str) -> dict | None:
     if len(found) > 1:
         raise UserError(f"URDF {source!r} has {len(found)} <flexrobot:extension> elements (one at most)")
     try:
-        doc = yaml.safe_load(found[0].text or "")
+        doc = parse_yaml(found[0].text or "")
     except yaml.YAMLError as exc:
         raise UserError(f"URDF {source!r}: <flexrobot:extension> is not valid YAML ({exc.problem})") from None
     if not isinstance(doc, dict) or doc.get("format") != EXTENSION_FORMAT:

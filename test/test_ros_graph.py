@@ -77,7 +77,7 @@ def test_recording_reads_back_with_both_readers_without_loss(live_run):
     n = decode_everything(live_run["mcap"])
     header, summary, msgs, meta = mcap_messages(live_run["mcap"])
     assert header.profile == "ros2" and n == sum(map(len, msgs.values()))
-    assert set(msgs) == set(topics.SIM_TOPICS) | {topics.RUN_INFO}
+    assert set(msgs) == set(topics.SIM_TOPICS) | {topics.RUN_INFO, topics.ROBOT_DESCRIPTION}
     report = json.loads(meta["flexrobot.recorder"]["loss_report"])
     assert all(r["lost_messages"] == r["missing_samples"] == r["dds_lost"] == 0 for r in report.values())
     assert "no loss detected" in live_run["logs"]["recorder_node"]
@@ -88,6 +88,21 @@ def test_recording_reads_back_with_both_readers_without_loss(live_run):
     from flexrobot_fatigue.material import load_materials
 
     assert meta[topics.META_POINTS] and set(meta[topics.META_POINTS].values()) <= set(load_materials())
+
+
+def uncoloured(messages) -> list:
+    """The MarkerArray messages [(log time, CDR bytes)] decoded, every colour taken out (rosbags)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    frames = []
+    for _, data in messages:
+        frame = []
+        for m in store.deserialize_cdr(bytes(data), "visualization_msgs/msg/MarkerArray").markers:
+            frame.append((m.ns, m.id, m.type, m.action, m.header.stamp.sec, m.header.stamp.nanosec,
+                          repr(m.pose), repr(m.scale), [repr(p) for p in m.points], m.text))
+        frames.append(frame)
+    return frames
 
 
 def test_recording_equals_write_run_mcap(live_run, tmp_path):
@@ -103,7 +118,12 @@ def test_recording_equals_write_run_mcap(live_run, tmp_path):
     write_run_mcap(offline_path, concat_results(chunks))
     _, s_live, live, m_live = mcap_messages(live_run["mcap"])
     _, s_off, off, m_off = mcap_messages(offline_path)
-    assert {t: [d for _, d in v] for t, v in live.items()} == {t: [d for _, d in v] for t, v in off.items()}
+    # the live critical-point markers take the colour of the fatigue node's utilisation from whenever
+    # it arrives; the offline file has no fatigue node: the marker frames agree but for the colours
+    markers_live, markers_off = (uncoloured(m[topics.ARM_MARKERS]) for m in (live, off))
+    assert len(markers_live) == len(markers_off) > 0 and markers_live == markers_off
+    assert {t: [d for _, d in v] for t, v in live.items() if t != topics.ARM_MARKERS} == \
+           {t: [d for _, d in v] for t, v in off.items() if t != topics.ARM_MARKERS}
     assert {t: [lt for lt, _ in v] for t, v in live.items() if t != topics.RUN_INFO} == \
            {t: [lt for lt, _ in v] for t, v in off.items() if t != topics.RUN_INFO}
 

@@ -12,7 +12,9 @@ the messages per topic and warns about topics published to no subscriber. The fi
 the project's CRC-checked reader (flexrobot_common.mcap_reader): a damaged file is an error, a
 truncated one too unless ``allow_truncated``. The recorded /clock is replayed with the rest;
 a file without /clock gets one synthesised from the log times (``clock``). Reliability and
-durability follow each topic's recorded offered QoS. The node exits when the file is done and
+durability follow each topic's recorded offered QoS: the latched topics of a flexrobot recording
+(run info, /robot_description with the URDF) go out transient local, so RViz or Foxglove joining
+while the file plays still get the robot. The node exits when the file is done and
 every subscriber acknowledged every message.
 """
 

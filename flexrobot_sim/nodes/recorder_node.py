@@ -1,10 +1,11 @@
 """recorder_node: records topics into a rosbag2-compatible MCAP file (mcap_writer.Ros2McapWriter).
 
 Raw subscriptions (the exact CDR bytes as received), reliable + keep-all QoS so nothing is
-dropped at the sim node's rates (a slow recorder throttles the publisher instead), RUN_INFO
-transient local. On SIGINT/SIGTERM it drains what DDS already held at the signal (messages
-that arrive later are not recorded, so a live stream cannot keep it open), writes the run metadata
-records (topics.META_RUN, META_POINTS from the latest RUN_INFO) and closes a valid indexed file.
+dropped at the sim node's rates (a slow recorder throttles the publisher instead); the latched
+topics (LATCHED: RUN_INFO and ROBOT_DESCRIPTION, the URDF) transient local, so a recorder started
+after the sim node still gets them. On SIGINT/SIGTERM it drains what DDS already held at the
+signal (messages that arrive later are not recorded, so a live stream cannot keep it open),
+writes the run metadata records (topics.META_RUN, META_POINTS from the latest RUN_INFO) and closes a valid indexed file.
 
 Loss it can detect is reported (log warnings, and a ``flexrobot.recorder`` metadata record):
 gaps in the sample times of the stress stream (decoded: what the fatigue analysis reads), steps
@@ -14,6 +15,13 @@ batch, so a lost message shows as a double step), and DDS "message lost" events.
 Log time of each message: ``log_time: sim`` (default) = the sim time it carries (the stamp of
 its leading Header/Time; for unstamped types the latest sim time seen), as write_run_mcap does;
 ``receive`` = wall-clock time when the message is taken, as rosbag2 does. Publish time = log time.
+The robot description (latched, sent once at the sim node's start) is logged at the start of the
+recorded data, the earliest stamp received: it is held until the close or the flush
+(``flush_interval_s``) one whole flush period after the first stamped message, whichever comes
+first (by then every message of the first batch has arrived: the topics' messages arrive in no
+fixed order), so a late recorder's file begins with the URDF too (at the close, with no stamped
+message: at 0). The channel keeps the offered transient-local QoS, so rosbag2 replay and Foxglove
+latch it.
 
 Output: the ``output`` parameter, else flexrobot_<date>_<time>.mcap in the user data directory
 (paths.user_data_dir), logged with its full path at start. A failed write (ENOSPC, EIO) ends the
@@ -35,6 +43,15 @@ from flexrobot_common.errors import UserError
 from flexrobot_common.paths import default_recording
 from flexrobot_common.ros_messages import message_class
 from flexrobot_sim import streams
+
+DESCRIPTION_TYPE = "std_msgs/msg/String"
+LATCHED = (topics.RUN_INFO, topics.ROBOT_DESCRIPTION)    # transient local: sent once, kept for late joiners
+
+
+def recorded_topics() -> dict[str, str]:
+    """What the recorder records by default, with the types: every topic sim_node publishes
+    (streams.published_topics) and the robot description."""
+    return {**streams.published_topics(), topics.ROBOT_DESCRIPTION: DESCRIPTION_TYPE}
 
 
 def is_stamped(type_name: str) -> bool:
@@ -128,9 +145,10 @@ class RecorderNode:
         self.log = node.get_logger()
         output = ros_params.param(node, "output", "", "MCAP file to write ('' = the user data directory, "
                                                   "flexrobot_<date>_<time>.mcap)")
-        default_topics = list(streams.published_topics())
+        default_topics = list(recorded_topics())
         self.topic_names = ros_params.string_array_param(
-            node, "topics", default_topics, "topics to record (default: everything sim_node publishes)")
+            node, "topics", default_topics, "topics to record (default: everything sim_node publishes, "
+                                            "with /robot_description)")
         # (limits of chunk_size, flush_interval_s: ros_params.PARAM_LIMITS)
         self.log_time_mode = ros_params.param(node, "log_time", "sim", "MCAP log time: sim (message stamp) or receive")
         if self.log_time_mode not in ("sim", "receive"):
@@ -144,13 +162,16 @@ class RecorderNode:
         self.output = str(Path(output).absolute() if output else default_recording())
         self.bag = mcap_writer.Ros2McapWriter(self.output, chunk_size=chunk, compression=compression)
         self.failure: OSError | None = None      # the first failed write: recording ends there
-        self.known_types = streams.published_topics()
+        self.known_types = recorded_topics()
         self.stats: dict[str, TopicStats] = {}
         self.subs = {}
         self.closing = False
         self._registered: set[str] = set()
         self.run_info: dict | None = None
         self.sim_now_ns = 0
+        self.start_ns: int | None = None        # the earliest stamp received: the start of the data
+        self._held: list[tuple[str, bytes]] = []    # the robot description, until the first flush or close
+        self._start_settled = False             # a flush has passed since the first stamp
         self.work = ros_node.WorkCounter()
         self._pending_topics = [t for t in self.topic_names]
         self._subscribe_known()
@@ -178,7 +199,7 @@ class RecorderNode:
     def _subscribe(self, topic: str, type_name: str) -> None:
         self._pending_topics.remove(topic)
         self.stats[topic] = TopicStats(type_name, samples=topic == topics.STRESS)
-        qos = ros_node.run_info_reader_qos() if topic == topics.RUN_INFO else ros_node.stream_qos()
+        qos = ros_node.run_info_reader_qos() if topic in LATCHED else ros_node.stream_qos()
         callback = functools.partial(self._on_message, topic)
         events = SubscriptionEventCallbacks(message_lost=functools.partial(self._on_lost, topic))
         try:
@@ -206,6 +227,10 @@ class RecorderNode:
         if self.failure is not None:
             return
         try:
+            if self._held and self.start_ns is not None:
+                if self._start_settled:
+                    self._write_held(self.start_ns)
+                self._start_settled = True        # (one whole flush period after a stamp: the next one)
             self.bag.flush()
         except OSError as exc:
             self._fail(exc)
@@ -220,20 +245,34 @@ class RecorderNode:
         except OSError as exc:
             self._fail(exc)
 
-    def _write(self, topic: str, st: TopicStats, data: bytes) -> None:
+    def _register(self, topic: str, st: TopicStats) -> None:
         if topic not in self._registered:
             self._registered.add(topic)
             offered = [e.qos_profile for e in self.node.get_publishers_info_by_topic(topic)]
             self.bag.add_topic(topic, st.type_name, offered or None)
+
+    def _write_held(self, log_time: int) -> None:
+        """Write the held robot description(s) at log_time (the start of the recorded data)."""
+        held, self._held = self._held, []
+        for topic, data in held:
+            self.bag.write(topic, data, log_time)
+            self.stats[topic].count += 1
+
+    def _write(self, topic: str, st: TopicStats, data: bytes) -> None:
+        self._register(topic, st)          # (now: the offered QoS of a publisher that may leave soon)
         stamp = None
         if st.stamped:
             try:
                 stamp = (cdr.marker_array_stamp_ns(data) if st.type_name == topics.SIM_TOPICS[topics.ARM_MARKERS]
                          else cdr.leading_stamp_ns(data))
                 self.sim_now_ns = max(self.sim_now_ns, stamp)
+                self.start_ns = stamp if self.start_ns is None else min(self.start_ns, stamp)
             except ValueError:
                 stamp = None
         if self.log_time_mode == "sim":
+            if topic == topics.ROBOT_DESCRIPTION:
+                self._held.append((topic, data))         # written by _flush or close, at start_ns
+                return
             log_time = stamp if stamp is not None else self.sim_now_ns
         else:
             log_time = time.time_ns()
@@ -262,6 +301,11 @@ class RecorderNode:
     def close(self) -> None:
         """Write the metadata records and close the file; RecordingFailed (one line naming the
         file and the error) when a write failed, then or before: never "no loss detected"."""
+        if self.failure is None:
+            try:
+                self._write_held(self.sim_now_ns if self.start_ns is None else self.start_ns)
+            except OSError as exc:
+                self.failure = exc
         report = self.loss_report()
         total = sum(r["messages"] for r in report.values())
         try:
