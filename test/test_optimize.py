@@ -139,6 +139,17 @@ def test_trials_csv_columns_and_every_lifetime(toy_run):
         assert f"](figures/{fig})" in text and (toy_run.out_dir / "figures" / fig).stat().st_size > 5000
 
 
+def test_the_first_generation_starts_at_the_corners(toy_run):
+    from flexrobot_sim.optimize.search import initial_corners
+
+    rows = read_csv(toy_run.csv_path)
+    first = {(float(r[X1]), float(r[X2])) for r in rows[:4]}
+    assert first == {(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)}     # 4 corners fit a population of 16
+    assert len({(float(r[X1]), float(r[X2])) for r in rows[4:16]} & first) == 0
+    # more corners than a population: the two ends of the diagonal only
+    assert initial_corners(toy_spec(population=3)) == [{X1: 0.0, X2: 0.0}, {X1: 1.0, X2: 1.0}]
+
+
 def test_life_constraint_never_pareto_nor_chosen(tmp_path):
     required = 3000.0          # infeasible below x1 = 0.2
     run = run_toy(toy_spec(required_life_h=required, trials=40, population=10), tmp_path / "life")

@@ -17,6 +17,7 @@ an uninterrupted run).
 """
 
 import hashlib
+import itertools
 import json
 import math
 import time
@@ -119,6 +120,19 @@ def _sampler(spec: OptimizeSpec, seed: int, n: int, constraint: dict[int, float]
         warnings.simplefilter("ignore", FutureWarning)
         return optuna.samplers.NSGAIISampler(population_size=spec.population, seed=(seed * 1_000_003 + n) % 2 ** 32,
                                              constraints_func=lambda t: [constraint.get(t.number, 1.0)])
+
+
+def initial_corners(spec: OptimizeSpec) -> list[dict]:
+    """The box corners that replace random points of NSGA-II's first (random) generation: every
+    corner when they fit in one population, else the two ends of the diagonal (all low, all high).
+    The ends of a mass-stiffness front lie on the faces of the box (thinnest walls, widest tubes),
+    which random points reach late (benchmarks/optimize_bench.py)."""
+    sets = [p.corners() for p in spec.parameters]
+    if math.prod(len(c) for c in sets) <= spec.population:
+        points = itertools.product(*sets)
+    else:
+        points = [tuple(c[0] for c in sets), tuple(c[-1] for c in sets)]
+    return [{p.key: v for p, v in zip(spec.parameters, point, strict=True)} for point in points]
 
 
 def _distributions(spec: OptimizeSpec) -> dict:
@@ -226,6 +240,9 @@ def _search(spec, out_dir, store, executor, trials, seed, m0, progress, evaluate
                                 sampler=_sampler(spec, seed, 0, constraint))
     dists = _distributions(spec)
     keys = spec.keys
+    if not study.get_trials(deepcopy=False):         # a new search: its first generation starts at the corners
+        for params in initial_corners(spec):
+            study.enqueue_trial(params)
 
     def tell(number: int, n: int) -> None:
         """Tell the optimiser trial n's committed result (optuna trial `number`)."""
