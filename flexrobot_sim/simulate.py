@@ -32,7 +32,6 @@ from .dynamics.integrate import (
     NEWTON_FAILED,
     OK,
     IntegrationError,
-    first_order_rhs,
     genalpha_coefficients,
     genalpha_run,
 )
@@ -250,10 +249,30 @@ class Simulator:
         v[:D.nj] = dqd
         v[D.nj:2 * D.nj] = dqd
         ff = feedforward(self.model, self.gains, qd[None, :])[0]
-        y = np.concatenate([q, v])
-        acc = first_order_rhs(y, qd, dqd, ddqd, ff, self.gains.kp, self.gains.kd, self.gains.tau_max,
-                              self.presc, D)[D.n:]
+        acc = self._accelerations(q, v, qd, dqd, ddqd, ff)
         return q, v, acc.copy(), acc.copy()
+
+    def _accelerations(self, q, v, qd, dqd, ddqd, ff):
+        """ddq at (q, v) under the PD law, prescribed joints following ddq_d: integrate.first_order_rhs's
+        second half, from the kernels every simulation compiles (mass_and_rhs, pd_torque) and numpy, so
+        the simulate path does not compile first_order_rhs (issue 17: Radau's right-hand side only)."""
+        D = self.model.data
+        nj = D.nj
+        q = q.copy()
+        v = v.copy()
+        p = np.flatnonzero(self.presc)
+        q[p] = q[nj + p] = qd[p]
+        v[p] = v[nj + p] = dqd[p]
+        tau = pd_torque(q[:nj], v[:nj], qd, dqd, ff, self.gains.kp, self.gains.kd, self.gains.tau_max)
+        M, rhs = mass_and_rhs(q, v, tau, D)
+        if p.size == 0:
+            return np.linalg.solve(M, rhs)
+        acc = np.zeros(D.n)
+        acc[p] = acc[nj + p] = ddqd[p]
+        free = np.ones(D.n, bool)
+        free[p] = free[nj + p] = False
+        acc[free] = np.linalg.solve(M[np.ix_(free, free)], (rhs - M @ acc)[free])
+        return acc
 
     # -- stepping ---------------------------------------------------------------------------
     def advance(self, n_samples: int):

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from .control import pd_torque, pd_torque_into
+from .jit import internal
 from .model import mass_and_rhs
 from .solver_interface import RunResult
 
@@ -40,7 +41,7 @@ def genalpha_coefficients(rho_inf: float):
     return am, af, beta, gamma
 
 
-@njit(cache=True)
+@internal
 def lu_factor(A, piv):
     """In-place LU with partial pivoting (Doolittle); returns False when singular."""
     n = A.shape[0]
@@ -69,7 +70,7 @@ def lu_factor(A, piv):
     return True
 
 
-@njit(cache=True)
+@internal
 def lu_solve(LU, piv, b):
     n = LU.shape[0]
     x = b.copy()
@@ -100,7 +101,7 @@ def _stage(qn, vn, an, accn, acc_new, h, am, af, beta, gamma, mask, anew, q, v):
             v[i] = vn[i] + h * (1.0 - gamma) * an[i] + h * gamma * anew[i]
 
 
-@njit(cache=True)
+@internal
 def _worst(q):
     """Index of the largest |q| component (a non-finite one first)."""
     worst = 0
@@ -151,8 +152,9 @@ def genalpha_loop(newton, W, D, x0, ref, gains, settings):
     anew = np.empty(n)
     tau = np.zeros(nj)
     for k in range(nsteps):
-        qn[:] = q
-        vn[:] = v
+        for i in range(n):          # element loops: numba compiles a slice assignment as a broadcast kernel
+            qn[i] = q[i]
+            vn[i] = v[i]
         # predictor from the carried state only (chunked runs stay identical): the pseudo-
         # acceleration lags, a_n = ddq(t_n + (alpha_m - alpha_f) h) + O(h^2), which gives the slope
         for i in range(n):
@@ -181,18 +183,21 @@ def genalpha_loop(newton, W, D, x0, ref, gains, settings):
             return RunResult(Q, V, ACC, TAU, q, v, a, acc, NEWTON_FAILED, k, _worst(q))
         # accept: the stage of the converged acc_new (prescribed entries keep q_d, dq_d)
         _stage(qn, vn, a, acc, acc_new, h, am, af, beta, gamma, free, anew, q, v)
-        a[:] = anew
-        acc[:] = acc_new
+        for i in range(n):
+            a[i] = anew[i]
+            acc[i] = acc_new[i]
         if (k + 1) % out_every == 0:
             o = (k + 1) // out_every - 1
-            Q[o] = q
-            V[o] = v
-            ACC[o] = acc
-            TAU[o] = tau
+            for i in range(n):
+                Q[o, i] = q[i]
+                V[o, i] = v[i]
+                ACC[o, i] = acc[i]
+            for j in range(nj):
+                TAU[o, j] = tau[j]
     return RunResult(Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0)
 
 
-@njit(cache=True)
+@internal
 def _direct_newton(it, q, v, tau, acc, D, W):
     """genalpha_loop's Newton correction for the direct form: M(q) acc = rhs(q, v, tau) on the
     free coordinates idx, with the iteration matrix M + gamma' Ct + beta' Kt LU factorised at

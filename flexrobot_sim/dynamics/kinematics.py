@@ -31,6 +31,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from .jit import internal
+
 
 @njit(cache=True, inline="always")
 def _cross(a, b):
@@ -224,7 +226,7 @@ def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A
     _matmul3(A0, Rrel, o_A)
 
 
-@njit(cache=True)     # not inlined like the others: ~2 % of the recursion for ~30 s less cold compilation
+@internal     # not inlined like the others: ~2 % of the recursion for ~30 s less cold compilation
 def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
                 o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
     """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
@@ -305,7 +307,7 @@ class ChainPass(NamedTuple):
     ee_A: np.ndarray          # (3, 3) the last tip frame (the end-effector frame)
 
 
-@njit(cache=True)
+@internal
 def n_bodies(D):
     return D.nj + int(D.l_np.sum()) + 1
 
@@ -344,6 +346,7 @@ def chain(q, dq, D):
     qe = np.zeros(E)
     dqe = np.zeros(E)
     tmp = np.zeros((3, 3))
+    Rq = np.zeros((3, 3))
     # current frame (double-buffered for the tip update)
     r = np.zeros(3)
     A = np.eye(3)
@@ -367,7 +370,7 @@ def chain(q, dq, D):
         dqa = dq[nj + j]
         _offset(r, A, w, JT, JR, aT, aR, D.j_off[j], nz, r, JT, aT)
         _matmul3(A, D.j_R[j], tmp)
-        A[:, :] = tmp
+        _copy_mat(tmp, A)
         _matvec(A, D.j_axis[j], u)
         # the axis turns with the parent frame: d/dt u = w x u
         aR[0] += (w[1] * u[2] - w[2] * u[1]) * dqa
@@ -376,25 +379,26 @@ def chain(q, dq, D):
         for k in range(3):
             w[k] += u[k] * dqa
             JR[k, j] += u[k]
-        _matmul3(A, _rot_axis(D.j_axis[j], qa), tmp)
-        A[:, :] = tmp
+        _rot_axis_into(D.j_axis[j], qa, Rq)
+        _matmul3(A, Rq, tmp)
+        _copy_mat(tmp, A)
         # housing j, rigid in the joint frame
         _offset(r, A, w, JT, JR, aT, aR, D.h_c[j], nz, br[ib], bJT[ib], baT[ib])
         bm[ib] = D.h_m[j]
         _matmul3(A, D.h_I[j], tmp)
         _matmul3(tmp, A.T, bI[ib])
         _matmul3(A, D.h_L[j], bL[ib])
-        bw[ib] = w
-        bJR[ib] = JR
-        baR[ib] = aR
+        _copy_vec(w, bw[ib])
+        _copy_mat(JR, bJR[ib])
+        _copy_vec(aR, baR[ib])
         ncA[ib] = j + 1
         ncE[ib] = e_end
         ib += 1
         lk = D.j_link[j]
         if lk >= 0:
             _offset(r, A, w, JT, JR, aT, aR, D.l_off[lk], nz, r, JT, aT)
-            root_r[lk] = r
-            root_A[lk] = A
+            _copy_vec(r, root_r[lk])
+            _copy_mat(A, root_A[lk])
             first[lk] = ib
             e0 = D.l_e0[lk]
             ne = D.l_ne[lk]
@@ -435,13 +439,18 @@ def chain(q, dq, D):
     _matmul3(A, D.p_I, tmp)
     _matmul3(tmp, A.T, bI[ib])
     _matmul3(A, D.p_L, bL[ib])
-    bw[ib] = w
-    bJR[ib] = JR
-    baR[ib] = aR
+    _copy_vec(w, bw[ib])
+    _copy_mat(JR, bJR[ib])
+    _copy_vec(aR, baR[ib])
     ncA[ib] = nj
     ncE[ib] = e_end
-    ee_r = r + A @ D.ee_off
-    return ChainPass(bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, A.copy())
+    ee_r = np.empty(3)
+    _matvec(A, D.ee_off, ee_r)
+    for k in range(3):
+        ee_r[k] += r[k]
+    ee_A = np.empty((3, 3))
+    _copy_mat(A, ee_A)
+    return ChainPass(bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A)
 
 
 class CentreLine(NamedTuple):
@@ -490,7 +499,7 @@ def centre_line(q, D) -> CentreLine:
 
 
 # once per sample: a call, not numba-IR inlining, which cost ~10 s of cold compile per caller
-@njit(cache=True)
+@internal
 def _end_effector_into(q, D, S, out):
     """End-effector position (world) at q (positions only) into out; S: (4, 3, 3) scratch.
     Walks the chain to the last tip frame (r, A) and adds the end-effector offset."""
@@ -575,7 +584,7 @@ def rigid_gravity_workspace(D):
 
 
 # once per sample: a call, not numba-IR inlining (cold compile of each caller)
-@njit(cache=True)
+@internal
 def _rigid_gravity_torques_into(q_joint, D, W, tau):
     """rigid_gravity_torques written into tau, with the scratch W of rigid_gravity_workspace."""
     nj = D.nj
@@ -647,7 +656,7 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always")     # one call site (body_motion): inlined once
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
@@ -738,7 +747,7 @@ def body_motion_workspace(D):
 
 
 # once per sample: a call; inlined (with its 2 x _acc_point) into root_loads_series it took ~70 s to compile
-@njit(cache=True)
+@internal
 def body_motion(q, dq, ddq, D, W):
     """body_accelerations into the workspace W (a BodyMotion): no allocation."""
     nj = D.nj
@@ -789,18 +798,24 @@ def body_motion(q, dq, ddq, D, W):
                 qv[i] = q[2 * nj + e0 + i]
                 dqv[i] = dq[2 * nj + e0 + i]
                 ddqv[i] = ddq[2 * nj + e0 + i]
-            for k in range(D.l_np[lk]):
-                _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k],
-                           D.l_H[lk, k], br[ib], tmp, bw[ib], ba[ib], bal[ib], S)
-                bm[ib] = D.l_m[lk, k]
-                Ik = D.l_I[lk, k]
-                for x in range(3):
-                    for y in range(3):
-                        bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
-                            + tmp[x, 2] * Ik[2] * tmp[y, 2]
-                ib += 1
-            _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk],
-                       r2, A2, w2, a2, al2, S)
+            npl = D.l_np[lk]
+            # the Gauss slices k < npl, then the tip (k = npl): one inlined _acc_point for both
+            for k in range(npl + 1):
+                if k < npl:
+                    xi, G, Phi, H = D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k]
+                    o_r, o_A, o_w, o_a, o_al = br[ib], tmp, bw[ib], ba[ib], bal[ib]
+                else:
+                    xi, G, Phi, H = D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk]
+                    o_r, o_A, o_w, o_a, o_al = r2, A2, w2, a2, al2
+                _acc_point(r, A, w, a, al, qv, dqv, ddqv, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S)
+                if k < npl:
+                    bm[ib] = D.l_m[lk, k]
+                    Ik = D.l_I[lk, k]
+                    for x in range(3):
+                        for y in range(3):
+                            bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
+                                + tmp[x, 2] * Ik[2] * tmp[y, 2]
+                    ib += 1
             r, r2 = r2, r
             A, A2 = A2, A
             w, w2 = w2, w

@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from .gearbox import gear_torque
+from .jit import internal
 from .kinematics import (
     _rigid_gravity_torques_into,
     chain,
@@ -219,7 +220,7 @@ def build_model(robot, *, stiffening: bool | None = None) -> Model:
     return Model(data=data, links=tables, joint_names=[j.name for j in J], elastic_names=names)
 
 
-@njit(cache=True)
+@internal
 def cog_force(m, I, w, aT, aR, g):
     """Inertial force minus gravity of a mass element at its COG, (f, n) = (m (a_T - g),
     I a_R + w x I w) (the projection equation's per-body term), as six scalars."""
@@ -283,15 +284,21 @@ def mass_and_rhs(q, dq, tau_motor, D):
     rhs = np.zeros(n)
     for i in range(nj):
         M[i, i] = D.rotor[i]
-    M[nj:, nj:] = Mz
-    qM = q[:nj]
-    qA = q[nj:2 * nj]
-    tau_g = gear_torque(D.c, D.d, qM, qA, dq[:nj], dq[nj:2 * nj])
-    rhs[:nj] = tau_motor - tau_g
-    rhs[nj:2 * nj] = tau_g - hz[:nj]
+    # element loops, not slice assignments and array expressions: each of those numba compiles as
+    # its own broadcast kernel (cold compile), with the same arithmetic
+    for i in range(n - nj):
+        for k in range(n - nj):
+            M[nj + i, nj + k] = Mz[i, k]
+    for j in range(nj):
+        tau_g = gear_torque(D.c[j], D.d[j], q[j], q[nj + j], dq[j], dq[nj + j])
+        rhs[j] = tau_motor[j] - tau_g
+        rhs[nj + j] = tau_g - hz[j]
     qe = np.ascontiguousarray(q[2 * nj:])
     dqe = np.ascontiguousarray(dq[2 * nj:])
-    rhs[2 * nj:] = -(D.K_el @ qe) - (D.D_el @ dqe) - hz[nj:]
+    Kq = D.K_el @ qe
+    Dv = D.D_el @ dqe
+    for i in range(n - 2 * nj):
+        rhs[2 * nj + i] = -Kq[i] - Dv[i] - hz[nj + i]
     return M, rhs
 
 

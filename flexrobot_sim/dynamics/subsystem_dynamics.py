@@ -49,7 +49,8 @@ from flexrobot_common.errors import UserError
 from . import integrate
 from . import model as direct_model
 from .gearbox import gear_torque
-from .kinematics import _link_point, _matmul3, _matvec, _rot_axis_into
+from .jit import internal
+from .kinematics import _copy_mat, _copy_vec, _link_point, _matmul3, _matvec, _rot_axis_into
 
 CHOICES = ("auto", "direct", "recursive")
 # Measured with benchmarks/dynamics_bench.py (2 cores, shapes (3, 3, 2) per link): at 1 link both
@@ -59,7 +60,7 @@ CROSSOVER_LINKS = 2
 
 
 # ----------------------------------------------------------------------------- spatial algebra
-@njit(cache=True)
+@internal
 def _centripetal(w, c, out):
     """out[:3] = w x (w x c): the acceleration of a point at offset c on a frame turning at w."""
     c0 = w[1] * c[2] - w[2] * c[1]
@@ -70,7 +71,7 @@ def _centripetal(w, c, out):
     out[2] = w[0] * c1 - w[1] * c0
 
 
-@njit(cache=True)
+@internal
 def _shift_inertia_add(P, d, out, PX):
     """out += X(d)^T P X(d) (P: 6x6 articulated inertia at the displaced point, d: displacement;
     PX: 6x6 scratch)."""
@@ -93,7 +94,7 @@ def _shift_inertia_add(P, d, out, PX):
         out[5, j] += PX[5, j] + d[0] * f1 - d[1] * f0
 
 
-@njit(cache=True)
+@internal
 def _shift_force_add(F, d, out):
     """out += X(d)^T F = (f, n + d x f)."""
     out[0] += F[0]
@@ -104,7 +105,7 @@ def _shift_force_add(F, d, out):
     out[5] += F[5] + d[0] * F[1] - d[1] * F[0]
 
 
-@njit(cache=True)
+@internal
 def _shift_motion(A, d, out):
     """out = X(d) A = (a + alpha x d, alpha)."""
     out[0] = A[0] + A[4] * d[2] - A[5] * d[1]
@@ -115,7 +116,7 @@ def _shift_motion(A, d, out):
     out[5] = A[5]
 
 
-@njit(cache=True)
+@internal
 def _add_body(m, c, I, w, zT, zR, g, P, b):
     """A mass element (mass m, world inertia I about its COG at offset c from the reference point,
     angular velocity w, COG bias accelerations zT, zR at zero reference acceleration):
@@ -154,7 +155,7 @@ def _add_body(m, c, I, w, zT, zR, g, P, b):
     return f0, f1, f2, n0, n1, n2
 
 
-@njit(cache=True)
+@internal
 def _add_elastic_coupling(m, c, I, JT, JR, ne, f0, f1, f2, n0, n1, n2, Mre, Mee, be, MP):
     """Coupling of a slice with its link's Ritz coordinates (JT, JR: COG velocity and angular
     velocity per dq_e): M_re += X(c)^T diag(m, I) Psi, M_ee += Psi^T diag(m, I) Psi (its lower
@@ -183,7 +184,7 @@ def _add_elastic_coupling(m, c, I, JT, JR, ne, f0, f1, f2, n0, n1, n2, Mre, Mee,
                           + JR[0, k] * MP[3, i] + JR[1, k] * MP[4, i] + JR[2, k] * MP[5, i])
 
 
-@njit(cache=True)
+@internal
 def _cholesky(A, n):
     """In-place lower Cholesky factor of the leading n x n block; False if not positive definite."""
     for j in range(n):
@@ -202,7 +203,7 @@ def _cholesky(A, n):
     return True
 
 
-@njit(cache=True)
+@internal
 def _cholesky_solve(L, n, x):
     """x <- (L L^T)^{-1} x in place (leading n entries)."""
     for i in range(n):
@@ -217,7 +218,7 @@ def _cholesky_solve(L, n, x):
         x[i] = t / L[i, i]
 
 
-@njit(cache=True)
+@internal
 def _cholesky_solve_columns(L, n, X):
     """_cholesky_solve of every column of X (leading n rows), the same arithmetic per column; the
     columns are interleaved so that their independent divisions overlap instead of queueing."""
@@ -246,7 +247,7 @@ def generalized_forces(q, dq, tau_motor, D):
     return Q
 
 
-@njit(cache=True)
+@internal
 def _generalized_forces_into(q, dq, tau_motor, D, Q):
     """generalized_forces written into Q (every entry)."""
     nj = D.nj
@@ -347,13 +348,13 @@ def _local_blocks(q, dq, D, Q, S_el, W):
     Mrr, Mre, Mee, br, be, Pt, zt = W.Mrr, W.Mre, W.Mee, W.br, W.be, W.Pt, W.zt
     dtip, doff, zj, ax, Pend, bend = W.dtip, W.doff, W.zj, W.ax, W.Pend, W.bend
     # the accumulated blocks start from zero; every other array is written before it is read
-    Mrr[:] = 0.0
-    Mre[:] = 0.0
-    Mee[:] = 0.0
-    br[:] = 0.0
-    be[:] = 0.0
-    Pend[:] = 0.0
-    bend[:] = 0.0
+    Mrr.fill(0.0)
+    Mre.fill(0.0)
+    Mee.fill(0.0)
+    br.fill(0.0)
+    be.fill(0.0)
+    Pend.fill(0.0)
+    bend.fill(0.0)
 
     S, JT, JR, dumJ, zero3, qv, dqv, MP = W.S, W.JT, W.JR, W.dumJ, W.zero3, W.qv, W.dqv, W.MP
     tmp, Ib, Ab, Aj, Rq = W.m33[0], W.m33[1], W.m33[2], W.m33[3], W.m33[4]
@@ -362,9 +363,9 @@ def _local_blocks(q, dq, D, Q, S_el, W):
                                                            W.v3[10])
     r = W.frame_r
     A = W.frame_A
-    r[:] = 0.0
-    w[:] = 0.0
-    A[:, :] = 0.0
+    r.fill(0.0)
+    w.fill(0.0)
+    A.fill(0.0)
     for k in range(3):
         A[k, k] = 1.0
     for j in range(nj):
@@ -408,8 +409,10 @@ def _local_blocks(q, dq, D, Q, S_el, W):
             JTs = JT[:, :ne]
             JRs = JR[:, :ne]
             for k in range(D.l_np[lk]):
-                JTs[:, :] = 0.0
-                JRs[:, :] = 0.0
+                for a in range(3):
+                    for i in range(ne):
+                        JTs[a, i] = 0.0
+                        JRs[a, i] = 0.0
                 _link_point(root, Aj, w, dumJ, dumJ, aT0, zero3, qs, dqs, 0, 0, D.l_xi[lk, k],
                             D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k],
                             ob_r, Ab, ob_w, JTs, JRs, ob_aT, ob_aR, S)
@@ -424,8 +427,10 @@ def _local_blocks(q, dq, D, Q, S_el, W):
                 mk = D.l_m[lk, k]
                 f0, f1, f2, n0, n1, n2 = _add_body(mk, c, Ib, ob_w, ob_aT, ob_aR, g, Mrr[j], br[j])
                 _add_elastic_coupling(mk, c, Ib, JTs, JRs, ne, f0, f1, f2, n0, n1, n2, Mre[j], Mee[j], be[j], MP)
-            JTs[:, :] = 0.0
-            JRs[:, :] = 0.0
+            for a in range(3):
+                for i in range(ne):
+                    JTs[a, i] = 0.0
+                    JRs[a, i] = 0.0
             _link_point(root, Aj, w, dumJ, dumJ, aT0, zero3, qs, dqs, 0, 0, D.l_L[lk],
                         D.t_G[lk], D.t_Phi[lk], D.t_H[lk], ob_r, Ab, ob_w, JTs, JRs, ob_aT, ob_aR, S)
             for i in range(ne):
@@ -443,12 +448,12 @@ def _local_blocks(q, dq, D, Q, S_el, W):
                 be[j, i] -= Q[2 * nj + e0 + i]
                 for k in range(i + 1):
                     Mee[j, i, k] += S_el[e0 + i, e0 + k]
-            r[:] = ob_r
-            A[:, :] = Ab
-            w[:] = ob_w
+            _copy_vec(ob_r, r)
+            _copy_mat(Ab, A)
+            _copy_vec(ob_w, w)
         else:
             r[0], r[1], r[2] = rO0, rO1, rO2
-            A[:, :] = Aj
+            _copy_mat(Aj, A)
     # payload, rigid in the last end frame
     _matvec(A, D.p_c, c)
     _matmul3(A, D.p_I, tmp)
@@ -571,7 +576,7 @@ def _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y):
     Pt, zt, dtip, doff, zj, ax = W.Pt, W.zt, W.dtip, W.doff, W.zj, W.ax
     Kc, Ph, bh, Dj, Qt = W.Kc, W.Ph, W.bh, W.Dj, W.Qt
     Ap, Ao = W.v6[4], W.v6[5]
-    Ap[:] = 0.0
+    Ap.fill(0.0)
     for j in range(nj):
         _shift_motion(Ap, doff[j], Ao)
         for a in range(6):
@@ -608,10 +613,10 @@ def _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y):
                 for a in range(6):
                     Ap[a] += Pt[j, a, i] * ye
         else:
-            Ap[:] = Ao
+            _copy_vec(Ao, Ap)
 
 
-@njit(cache=True)
+@internal
 def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     """subsystem_solve with the Ritz block S_el = ce D_el + ke K_el given (constant over a run), the
     workspace W (a RecursionWork) and the result written into y (n,)."""
@@ -619,7 +624,7 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     fail = _backward_condense(D, Q, m_M, s_MA, s_AA, presc, y_p, W)
     _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y)
     if fail:
-        y[:] = np.nan
+        y.fill(np.nan)
 
 
 @njit(cache=True)
@@ -633,7 +638,7 @@ def accelerations(q, dq, tau_motor, D):
 
 
 # ----------------------------------------------------------------------------- implicit integration
-@njit(cache=True)
+@internal
 def _recursive_newton(it, q, v, tau, acc_new, D, W):
     """integrate.genalpha_loop's Newton correction by one `subsystem_solve` (genalpha_run doc)."""
     sMMx, sMA, sAA, mM, S_el, presc, bp, R, G, y = W
