@@ -165,8 +165,9 @@ def _entry_points():
     """(group, dispatcher) of the kernels a simulation calls from Python."""
     from .dynamics import integrate, kinematics, model, stress, subsystem_dynamics
 
-    return [("direct dynamics", integrate.genalpha_run), ("direct dynamics", model.mass_and_rhs), ("direct dynamics", model.gravity_torques_series),
-            ("direct dynamics", kinematics.end_effector_series), ("direct dynamics", stress.root_loads_series),
+    return [("direct dynamics", integrate.genalpha_run), ("direct dynamics", model.mass_and_rhs),
+            ("direct dynamics", model.gravity_torques_series), ("direct dynamics", kinematics.end_effector_series),
+            ("direct dynamics", stress.root_loads_series),
             ("recursive dynamics", subsystem_dynamics.genalpha_run)]
 
 

@@ -144,3 +144,24 @@ def test_study_progress_shows_at_once_and_its_eta_leaves_out_the_first_result(mo
     assert "ETA after the next result" in lines[1]
     assert lines[2].endswith("(elapsed 101.0 s, ETA 8 s)")      # 1 s per result x 8 left
     assert lines[3].endswith("(elapsed 102.0 s, ETA 7 s)")      # not 102 / 3 x 7 = 238 s
+
+
+def test_initial_accelerations_equal_the_first_order_rhs():
+    """The simulate path's initial ddq (Simulator._accelerations, from mass_and_rhs and pd_torque, so
+    that a simulation does not compile integrate.first_order_rhs: issue 17) equals the Radau right-hand
+    side's ddq to rounding, free and with a prescribed joint (whose entries are ddq_d exactly).
+    Last in this file: first_order_rhs's new signature must not count against the layout tests."""
+    from flexrobot_sim.dynamics.integrate import first_order_rhs
+    from flexrobot_sim.simulate import Simulator
+
+    rng = np.random.default_rng(7)
+    for robot in (_chain(1, dynamics="direct"), _chain(2, prescribed=(1,), dynamics="direct")):
+        sim = Simulator(robot, rate_hz=200.0)
+        D, g = sim.model.data, sim.gains
+        q, v = rng.normal(0.0, 1e-2, D.n), rng.normal(0.0, 0.1, D.n)
+        qd, dqd, ddqd, ff = (rng.normal(0.0, 0.1, D.nj) for _ in range(4))
+        acc = sim._accelerations(q, v, qd, dqd, ddqd, ff)
+        ref = first_order_rhs(np.concatenate([q, v]), qd, dqd, ddqd, ff, g.kp, g.kd, g.tau_max, sim.presc, D)[D.n:]
+        np.testing.assert_allclose(acc, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+        for j in np.flatnonzero(sim.presc):
+            assert acc[j] == acc[D.nj + j] == ddqd[j]

@@ -24,6 +24,9 @@ the reference counting of their array arguments, which otherwise costs an atomic
 array per call and dominated these kernels.  The once-per-sample kernels (body_motion, the end
 effector, rigid gravity torques) are plain calls instead: numba-IR inlining multiplies the cold
 compile time of every caller, and per sample the call costs nothing measurable (issue 17).
+Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
+ModelData's 36 arrays, to compile), and copies are element loops (_copy_vec, _copy_mat): numba
+lowers every slice assignment as a broadcasting loop nest of its own.
 """
 
 from typing import NamedTuple
