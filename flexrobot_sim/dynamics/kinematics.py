@@ -659,7 +659,7 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-@njit(cache=True, inline="always")     # one call site (body_motion): inlined once
+@njit(cache=True, inline="always")     # inlined: a call per slice costs ~25 % of root_loads_series
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
@@ -801,24 +801,18 @@ def body_motion(q, dq, ddq, D, W):
                 qv[i] = q[2 * nj + e0 + i]
                 dqv[i] = dq[2 * nj + e0 + i]
                 ddqv[i] = ddq[2 * nj + e0 + i]
-            npl = D.l_np[lk]
-            # the Gauss slices k < npl, then the tip (k = npl): one inlined _acc_point for both
-            for k in range(npl + 1):
-                if k < npl:
-                    xi, G, Phi, H = D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k]
-                    o_r, o_A, o_w, o_a, o_al = br[ib], tmp, bw[ib], ba[ib], bal[ib]
-                else:
-                    xi, G, Phi, H = D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk]
-                    o_r, o_A, o_w, o_a, o_al = r2, A2, w2, a2, al2
-                _acc_point(r, A, w, a, al, qv, dqv, ddqv, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S)
-                if k < npl:
-                    bm[ib] = D.l_m[lk, k]
-                    Ik = D.l_I[lk, k]
-                    for x in range(3):
-                        for y in range(3):
-                            bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
-                                + tmp[x, 2] * Ik[2] * tmp[y, 2]
-                    ib += 1
+            for k in range(D.l_np[lk]):
+                _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k],
+                           D.l_H[lk, k], br[ib], tmp, bw[ib], ba[ib], bal[ib], S)
+                bm[ib] = D.l_m[lk, k]
+                Ik = D.l_I[lk, k]
+                for x in range(3):
+                    for y in range(3):
+                        bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
+                            + tmp[x, 2] * Ik[2] * tmp[y, 2]
+                ib += 1
+            _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk],
+                       r2, A2, w2, a2, al2, S)
             r, r2 = r2, r
             A, A2 = A2, A
             w, w2 = w2, w

@@ -16,13 +16,12 @@ section's stress points then follow from section.stresses.
 import numpy as np
 from numba import njit
 
-from .jit import internal
 from .kinematics import body_motion, body_motion_workspace, chain
 
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")
 
 
-@internal      # a call per sample: inlining it (and body_motion) cost ~70 s of cold compile
+@njit(cache=True)      # a call per sample: inlining it (and body_motion) cost ~70 s of cold compile
 def _root_loads_one(q, v, acc, D, W, F, Mo, out):
     """Section loads (nl, 6) of one sample into out; W: a kinematics.BodyMotion workspace, F, Mo:
     (nl, 3) scratch for the world-frame resultants."""
