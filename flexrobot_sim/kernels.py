@@ -23,12 +23,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-# Cold compile seconds per group, only to announce "about N s" before a cold compile: the two
-# dynamics groups from a one-process profile on this 2-core machine with little else running
-# (267 s for both), the others half of what benchmarks/cold_start_bench.py measured under a load
-# average of ~4 (README, Performance).
-_COLD_S = {"direct dynamics": 150.0, "recursive dynamics": 110.0, "prescribed joints": 1.0,
-           "model functions": 25.0, "fatigue kernels": 30.0}
+# Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
+# on this 2-core machine with little else running, after the issue-17 cuts (direct 97.6 s, recursive
+# 66.6 s, model functions 28.4 s, fatigue 15.7 s; README, Performance), rounded up.
+_COLD_S = {"direct dynamics": 100.0, "recursive dynamics": 70.0, "prescribed joints": 1.0,
+           "model functions": 30.0, "fatigue kernels": 16.0}
 
 
 def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -> dict:
