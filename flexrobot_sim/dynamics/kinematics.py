@@ -659,7 +659,7 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-@njit(cache=True, inline="always")     # inlined: a call per slice costs ~25 % of root_loads_series
+@njit(cache=True, inline="always")     # inlined (twice, body_motion): as a call root_loads_series ran slower
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
