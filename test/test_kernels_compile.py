@@ -165,3 +165,10 @@ def test_initial_accelerations_equal_the_first_order_rhs():
         np.testing.assert_allclose(acc, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
         for j in np.flatnonzero(sim.presc):
             assert acc[j] == acc[D.nj + j] == ddqd[j]
+
+
+def test_kernels_without_an_entry_wrapper_are_private():
+    # dynamics/jit.internal kernels crash the process when called from Python: none may look public
+    internal = [name for name, d in kernels.dispatchers().items() if d.targetoptions.get("no_cpython_wrapper")]
+    assert len(internal) >= 20
+    assert [n for n in internal if not n.rpartition(".")[2].startswith("_")] == []

@@ -42,7 +42,7 @@ def genalpha_coefficients(rho_inf: float):
 
 
 @internal
-def lu_factor(A, piv):
+def _lu_factor(A, piv):
     """In-place LU with partial pivoting (Doolittle); returns False when singular."""
     n = A.shape[0]
     for k in range(n):
@@ -71,7 +71,7 @@ def lu_factor(A, piv):
 
 
 @internal
-def lu_solve(LU, piv, b):
+def _lu_solve(LU, piv, b):
     n = LU.shape[0]
     x = b.copy()
     for k in range(n):
@@ -212,9 +212,9 @@ def _direct_newton(it, q, v, tau, acc, D, W):
         for i in range(nf):
             for j in range(nf):
                 S[i, j] = M[idx[i], idx[j]] + gp * Ct[idx[i], idx[j]] + bp * Kt[idx[i], idx[j]]
-        if not lu_factor(S, piv):
+        if not _lu_factor(S, piv):
             return -1.0
-    dx = lu_solve(S, piv, r)
+    dx = _lu_solve(S, piv, r)
     big = 0.0
     for i in range(nf):
         acc[idx[i]] += dx[i]

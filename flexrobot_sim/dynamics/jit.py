@@ -4,7 +4,8 @@
 otherwise compiles for every dispatcher: the entry wrapper unboxes every argument (ModelData's 36
 arrays included), which cost ~0.5 s of cold compilation per kernel.  The kernel itself is unchanged
 and is called natively (LLVM inlines the small ones).  Such a kernel cannot be called from Python
-(numba has no entry point for it, the process would crash): call the public kernel that uses it.
+(numba has no entry point for it: the process would crash), so every such kernel has a private
+_name: call the public kernel that uses it.
 """
 
 from numba import njit

@@ -21,7 +21,7 @@ gear spring).  The arrays come from model.build_model (a ModelData named tuple).
 write into preallocated arrays (no temporaries; the series functions allocate their workspace once),
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
-array per call and dominated these kernels.  The once-per-sample kernels (body_motion, the end
+array per call and dominated these kernels.  The once-per-sample kernels (_body_motion, the end
 effector, rigid gravity torques) are plain calls instead: numba-IR inlining multiplies the cold
 compile time of every caller, and per sample the call costs nothing measurable (issue 17).
 Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
@@ -311,7 +311,7 @@ class ChainPass(NamedTuple):
 
 
 @internal
-def n_bodies(D):
+def _n_bodies(D):
     return D.nj + int(D.l_np.sum()) + 1
 
 
@@ -328,7 +328,7 @@ def chain(q, dq, D):
     """
     nj = D.nj
     nz = D.nz
-    nb = n_bodies(D)
+    nb = _n_bodies(D)
     bm = np.zeros(nb)
     bI = np.zeros((nb, 3, 3))
     bL = np.zeros((nb, 3, 3))
@@ -659,7 +659,7 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-@njit(cache=True, inline="always")     # inlined (twice, body_motion): as a call root_loads_series ran slower
+@njit(cache=True, inline="always")     # inlined (twice, _body_motion): as a call root_loads_series ran slower
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
@@ -716,7 +716,7 @@ def _acc_offset(r, A, w, a, al, p, o_r, o_a):
 
 class BodyMotion(NamedTuple):
     """body_accelerations' results and scratch, allocated once by body_motion_workspace(D) and
-    overwritten by every body_motion call (a series of samples reuses one)."""
+    overwritten by every _body_motion call (a series of samples reuses one)."""
 
     m: np.ndarray             # (nb,) body masses
     I: np.ndarray             # (nb, 3, 3) world inertias about the COGs
@@ -740,7 +740,7 @@ class BodyMotion(NamedTuple):
 
 @njit(cache=True)
 def body_motion_workspace(D):
-    nb = n_bodies(D)
+    nb = _n_bodies(D)
     nl = D.l_L.size
     E = D.l_G.shape[3]
     return BodyMotion(np.zeros(nb), np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3)),
@@ -751,7 +751,7 @@ def body_motion_workspace(D):
 
 # once per sample: a call; inlined (with its 2 x _acc_point) into root_loads_series it took ~70 s to compile
 @internal
-def body_motion(q, dq, ddq, D, W):
+def _body_motion(q, dq, ddq, D, W):
     """body_accelerations into the workspace W (a BodyMotion): no allocation."""
     nj = D.nj
     bm, bI, br, bw, ba, bal = W.m, W.I, W.r, W.w, W.a, W.al
@@ -831,7 +831,7 @@ def body_accelerations(q, dq, ddq, D):
     """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
     angular velocity, linear and angular acceleration; plus link roots (first body, position,
     orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R.
-    (body_motion does it into a reusable workspace.)"""
+    (_body_motion does it into a reusable workspace.)"""
     W = body_motion_workspace(D)
-    body_motion(q, dq, ddq, D, W)
+    _body_motion(q, dq, ddq, D, W)
     return W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r, W.root_A

@@ -221,7 +221,7 @@ def build_model(robot, *, stiffening: bool | None = None) -> Model:
 
 
 @internal
-def cog_force(m, I, w, aT, aR, g):
+def _cog_force(m, I, w, aT, aR, g):
     """Inertial force minus gravity of a mass element at its COG, (f, n) = (m (a_T - g),
     I a_R + w x I w) (the projection equation's per-body term), as six scalars."""
     f0 = m * (aT[0] - g[0])
@@ -255,7 +255,7 @@ def mechanical_mass_and_bias(q, dq, D):
         JT = bJT[b]
         JR = bJR[b]
         L = bL[b]
-        f0, f1, f2, r0, r1, r2 = cog_force(bm[b], bI[b], bw[b], baT[b], baR[b], g)
+        f0, f1, f2, r0, r1, r2 = _cog_force(bm[b], bI[b], bw[b], baT[b], baR[b], g)
         row = 6 * b
         for part in range(2):
             c_lo = 0 if part == 0 else nj

@@ -16,10 +16,9 @@ Families (``kind``):
   coordinates are tip displacements in m, torsion ones tip angles in rad).
 """
 
+import functools
 import math
 from functools import cache
-
-import functools
 
 import numpy as np
 from scipy.optimize import brentq

@@ -16,16 +16,16 @@ section's stress points then follow from section.stresses.
 import numpy as np
 from numba import njit
 
-from .kinematics import body_motion, body_motion_workspace, chain
+from .kinematics import _body_motion, body_motion_workspace, chain
 
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")
 
 
-@njit(cache=True)      # a call per sample: inlining it (and body_motion) cost ~70 s of cold compile
+@njit(cache=True)      # a call per sample: inlining it (and _body_motion) cost ~70 s of cold compile
 def _root_loads_one(q, v, acc, D, W, F, Mo, out):
     """Section loads (nl, 6) of one sample into out; W: a kinematics.BodyMotion workspace, F, Mo:
     (nl, 3) scratch for the world-frame resultants."""
-    body_motion(q, v, acc, D, W)
+    _body_motion(q, v, acc, D, W)
     bm, bI, br, bw, ba, bal, first, root_r = W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r
     nl = first.size
     g = D.g

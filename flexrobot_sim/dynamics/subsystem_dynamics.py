@@ -145,7 +145,7 @@ def _add_body(m, c, I, w, zT, zR, g, P, b):
         for k in range(3):
             P[3 + i, 3 + k] += I[i, k] - m * c[i] * c[k]
         P[3 + i, 3 + i] += m * cc
-    f0, f1, f2, n0, n1, n2 = direct_model.cog_force(m, I, w, zT, zR, g)
+    f0, f1, f2, n0, n1, n2 = direct_model._cog_force(m, I, w, zT, zR, g)
     b[0] += f0
     b[1] += f1
     b[2] += f2
