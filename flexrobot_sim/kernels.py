@@ -147,7 +147,7 @@ def dispatchers() -> dict[str, object]:
 
     found = {}
     for pkg in (flexrobot_sim, flexrobot_fatigue):
-        for info in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
+        for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".", onerror=lambda _name: None):
             if info.ispkg:
                 continue
             try:
