@@ -21,15 +21,20 @@ gear spring).  The arrays come from model.build_model (a ModelData named tuple).
 write into preallocated arrays (no temporaries; the series functions allocate their workspace once),
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
-array per call and dominated these kernels.  The once-per-sample kernels (body_motion, the end
+array per call and dominated these kernels.  The once-per-sample kernels (_body_motion, the end
 effector, rigid gravity torques) are plain calls instead: numba-IR inlining multiplies the cold
 compile time of every caller, and per sample the call costs nothing measurable (issue 17).
+Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
+ModelData's 36 arrays, to compile), and copies are element loops (_copy_vec, _copy_mat): numba
+lowers every slice assignment as a broadcasting loop nest of its own.
 """
 
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+from .jit import internal
 
 
 @njit(cache=True, inline="always")
@@ -224,7 +229,7 @@ def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A
     _matmul3(A0, Rrel, o_A)
 
 
-@njit(cache=True)     # not inlined like the others: ~2 % of the recursion for ~30 s less cold compilation
+@internal     # not inlined like the others: ~2 % of the recursion for ~30 s less cold compilation
 def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
                 o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
     """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
@@ -305,8 +310,8 @@ class ChainPass(NamedTuple):
     ee_A: np.ndarray          # (3, 3) the last tip frame (the end-effector frame)
 
 
-@njit(cache=True)
-def n_bodies(D):
+@internal
+def _n_bodies(D):
     return D.nj + int(D.l_np.sum()) + 1
 
 
@@ -323,7 +328,7 @@ def chain(q, dq, D):
     """
     nj = D.nj
     nz = D.nz
-    nb = n_bodies(D)
+    nb = _n_bodies(D)
     bm = np.zeros(nb)
     bI = np.zeros((nb, 3, 3))
     bL = np.zeros((nb, 3, 3))
@@ -344,6 +349,7 @@ def chain(q, dq, D):
     qe = np.zeros(E)
     dqe = np.zeros(E)
     tmp = np.zeros((3, 3))
+    Rq = np.zeros((3, 3))
     # current frame (double-buffered for the tip update)
     r = np.zeros(3)
     A = np.eye(3)
@@ -367,7 +373,7 @@ def chain(q, dq, D):
         dqa = dq[nj + j]
         _offset(r, A, w, JT, JR, aT, aR, D.j_off[j], nz, r, JT, aT)
         _matmul3(A, D.j_R[j], tmp)
-        A[:, :] = tmp
+        _copy_mat(tmp, A)
         _matvec(A, D.j_axis[j], u)
         # the axis turns with the parent frame: d/dt u = w x u
         aR[0] += (w[1] * u[2] - w[2] * u[1]) * dqa
@@ -376,25 +382,26 @@ def chain(q, dq, D):
         for k in range(3):
             w[k] += u[k] * dqa
             JR[k, j] += u[k]
-        _matmul3(A, _rot_axis(D.j_axis[j], qa), tmp)
-        A[:, :] = tmp
+        _rot_axis_into(D.j_axis[j], qa, Rq)
+        _matmul3(A, Rq, tmp)
+        _copy_mat(tmp, A)
         # housing j, rigid in the joint frame
         _offset(r, A, w, JT, JR, aT, aR, D.h_c[j], nz, br[ib], bJT[ib], baT[ib])
         bm[ib] = D.h_m[j]
         _matmul3(A, D.h_I[j], tmp)
         _matmul3(tmp, A.T, bI[ib])
         _matmul3(A, D.h_L[j], bL[ib])
-        bw[ib] = w
-        bJR[ib] = JR
-        baR[ib] = aR
+        _copy_vec(w, bw[ib])
+        _copy_mat(JR, bJR[ib])
+        _copy_vec(aR, baR[ib])
         ncA[ib] = j + 1
         ncE[ib] = e_end
         ib += 1
         lk = D.j_link[j]
         if lk >= 0:
             _offset(r, A, w, JT, JR, aT, aR, D.l_off[lk], nz, r, JT, aT)
-            root_r[lk] = r
-            root_A[lk] = A
+            _copy_vec(r, root_r[lk])
+            _copy_mat(A, root_A[lk])
             first[lk] = ib
             e0 = D.l_e0[lk]
             ne = D.l_ne[lk]
@@ -435,13 +442,18 @@ def chain(q, dq, D):
     _matmul3(A, D.p_I, tmp)
     _matmul3(tmp, A.T, bI[ib])
     _matmul3(A, D.p_L, bL[ib])
-    bw[ib] = w
-    bJR[ib] = JR
-    baR[ib] = aR
+    _copy_vec(w, bw[ib])
+    _copy_mat(JR, bJR[ib])
+    _copy_vec(aR, baR[ib])
     ncA[ib] = nj
     ncE[ib] = e_end
-    ee_r = r + A @ D.ee_off
-    return ChainPass(bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, A.copy())
+    ee_r = np.empty(3)
+    _matvec(A, D.ee_off, ee_r)
+    for k in range(3):
+        ee_r[k] += r[k]
+    ee_A = np.empty((3, 3))
+    _copy_mat(A, ee_A)
+    return ChainPass(bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A)
 
 
 class CentreLine(NamedTuple):
@@ -490,7 +502,7 @@ def centre_line(q, D) -> CentreLine:
 
 
 # once per sample: a call, not numba-IR inlining, which cost ~10 s of cold compile per caller
-@njit(cache=True)
+@internal
 def _end_effector_into(q, D, S, out):
     """End-effector position (world) at q (positions only) into out; S: (4, 3, 3) scratch.
     Walks the chain to the last tip frame (r, A) and adds the end-effector offset."""
@@ -575,7 +587,7 @@ def rigid_gravity_workspace(D):
 
 
 # once per sample: a call, not numba-IR inlining (cold compile of each caller)
-@njit(cache=True)
+@internal
 def _rigid_gravity_torques_into(q_joint, D, W, tau):
     """rigid_gravity_torques written into tau, with the scratch W of rigid_gravity_workspace."""
     nj = D.nj
@@ -647,7 +659,7 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always")     # inlined (twice, _body_motion): as a call root_loads_series ran slower
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
@@ -704,7 +716,7 @@ def _acc_offset(r, A, w, a, al, p, o_r, o_a):
 
 class BodyMotion(NamedTuple):
     """body_accelerations' results and scratch, allocated once by body_motion_workspace(D) and
-    overwritten by every body_motion call (a series of samples reuses one)."""
+    overwritten by every _body_motion call (a series of samples reuses one)."""
 
     m: np.ndarray             # (nb,) body masses
     I: np.ndarray             # (nb, 3, 3) world inertias about the COGs
@@ -728,7 +740,7 @@ class BodyMotion(NamedTuple):
 
 @njit(cache=True)
 def body_motion_workspace(D):
-    nb = n_bodies(D)
+    nb = _n_bodies(D)
     nl = D.l_L.size
     E = D.l_G.shape[3]
     return BodyMotion(np.zeros(nb), np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3)),
@@ -738,8 +750,8 @@ def body_motion_workspace(D):
 
 
 # once per sample: a call; inlined (with its 2 x _acc_point) into root_loads_series it took ~70 s to compile
-@njit(cache=True)
-def body_motion(q, dq, ddq, D, W):
+@internal
+def _body_motion(q, dq, ddq, D, W):
     """body_accelerations into the workspace W (a BodyMotion): no allocation."""
     nj = D.nj
     bm, bI, br, bw, ba, bal = W.m, W.I, W.r, W.w, W.a, W.al
@@ -819,7 +831,7 @@ def body_accelerations(q, dq, ddq, D):
     """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
     angular velocity, linear and angular acceleration; plus link roots (first body, position,
     orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R.
-    (body_motion does it into a reusable workspace.)"""
+    (_body_motion does it into a reusable workspace.)"""
     W = body_motion_workspace(D)
-    body_motion(q, dq, ddq, D, W)
+    _body_motion(q, dq, ddq, D, W)
     return W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r, W.root_A
