@@ -29,6 +29,13 @@ def run_mcap(tmp_path_factory):
     return out
 
 
+def messages_in(path) -> int:
+    """The number of messages a (complete) MCAP file holds, by the project's reader."""
+    from flexrobot_common.mcap_reader import read_mcap
+
+    return len(read_mcap(path).messages)
+
+
 def cli_fatigue(path, *extra) -> dict:
     """`flexrobot fatigue --json` per point: for a run that marks its task cycles the periodic
     steady state of the last cycle, which the fatigue node publishes too."""
@@ -89,7 +96,7 @@ def test_readme_replay_example_gives_the_damage_of_flexrobot_fatigue(ros_env, tm
                                      "-p", "rate:=0.0"], env=ros_env, cwd=tmp_path, capture_output=True,
                                     text=True, timeout=300)
             assert player.returncode == 0, player.stderr
-            assert "playing" in player.stderr and "played 419 messages" in player.stderr
+            assert "playing" in player.stderr and f"played {messages_in(run_mcap)} messages" in player.stderr
             assert "nobody received" not in player.stderr
             t_task = max(p["t_task_s"] for p in expected.values())
 
@@ -125,7 +132,7 @@ def test_player_waits_and_warns_when_nobody_listens(ros_env, tmp_path, run_mcap)
     with nodes_stopped(player):
         assert player.wait(120) == 0, player.log
     assert "no consumer of /flexrobot/stress, /flexrobot/run_info after 1 s" in player.log
-    assert "published all 419 messages to no subscriber: nobody received them" in player.log
+    assert f"published all {messages_in(run_mcap)} messages to no subscriber: nobody received them" in player.log
 
 
 @pytest.mark.parametrize("damage", ["bit_flip", "truncated"])
@@ -145,7 +152,7 @@ def test_player_plays_the_intact_part_of_a_truncated_file_when_allowed(ros_env, 
 
     cut = cut_in_half(run_mcap, tmp_path / "cut.mcap")
     intact = len(read_mcap(cut, allow_truncated=True).messages)
-    assert 0 < intact < 419
+    assert 0 < intact < messages_in(run_mcap)
     player = NodeProcess("player_node", {"bag": str(cut), "rate": 0.0, "wait_timeout_s": 0.0,
                                          "allow_truncated": True}, ros_env, tmp_path)
     with nodes_stopped(player):
