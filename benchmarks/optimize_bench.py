@@ -2,7 +2,7 @@
 thicknesses t1, t2 in [1, 6] mm and tube edges a1, a2 in [25, 45] mm.
 
     nice -n 19 .venv/bin/python benchmarks/optimize_bench.py [-o DIR] [--trials 200] [--workers 2]
-        [--seed 1] [--population N] [--steps] [--grid-only] [--partial]
+        [--seed 1] [--population N] [--sampler nsga2|tpe] [--steps] [--grid-only] [--partial]
 
 Reference: the full 6^4 grid (t in 1, 2, ..., 6 mm; a in 25, 29, ..., 45 mm: 1296 simulations)
 through `flexrobot study`, cached in DIR/grid (rerunning the script resumes it, a finished grid
@@ -75,19 +75,21 @@ study:
 STEP_T_M, STEP_A_M = 0.0005, 0.001          # --steps: 0.5 mm walls, 1 mm edges
 
 
-def variant_name(seed: int, population: int | None, steps: bool) -> str:
-    """'' for the default search, else e.g. 'pop10', 'seed2_steps'."""
+def variant_name(seed: int, population: int | None, steps: bool, sampler: str = "nsga2") -> str:
+    """'' for the default search, else e.g. 'pop10', 'seed2_steps', 'tpe'."""
     parts = ([f"seed{seed}"] if seed != 1 else []) + ([f"pop{population}"] if population else []) + \
-        (["steps"] if steps else [])
+        (["steps"] if steps else []) + ([sampler] if sampler != "nsga2" else [])
     return "_".join(parts)
 
 
-def write_study(out: Path, variant: str = "", population: int | None = None, steps: bool = False) -> Path:
+def write_study(out: Path, variant: str = "", population: int | None = None, steps: bool = False,
+                sampler: str = "nsga2") -> Path:
     path = out / (f"bench_{variant}.yaml" if variant else "bench.yaml")
     text = STUDY_YAML.format(t=[v / 1000 for v in T_MM], a=[v / 1000 for v in A_MM],
                              t_step=f", step: {STEP_T_M}" if steps else "",
                              a_step=f", step: {STEP_A_M}" if steps else "",
-                             population=f"    population: {population}\n" if population else "")
+                             population=(f"    population: {population}\n" if population else "")
+                             + (f"    sampler: {sampler}\n" if sampler != "nsga2" else ""))
     if not path.exists() or path.read_text() != text:
         path.write_text(text)
     return path
@@ -193,6 +195,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--population", type=int, default=None, help="NSGA-II population (default: the study's, 20)")
+    ap.add_argument("--sampler", choices=("nsga2", "tpe"), default="nsga2", help="the search's optuna sampler")
     ap.add_argument("--steps", action="store_true", help="stepped sizes: 0.5 mm walls, 1 mm edges")
     ap.add_argument("--grid-only", action="store_true", help="only run (or resume) the reference grid")
     ap.add_argument("--partial", action="store_true",
@@ -202,9 +205,9 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.population is not None and args.population < 2:
         sys.exit(f"optimize_bench: --population = {args.population} must be at least 2")
-    variant = variant_name(args.seed, args.population, args.steps)
+    variant = variant_name(args.seed, args.population, args.steps, args.sampler)
     study = write_study(out)
-    search_study = write_study(out, variant, args.population, args.steps) if variant else study
+    search_study = write_study(out, variant, args.population, args.steps, args.sampler) if variant else study
     search_dir = out / (f"optimize_{variant}" if variant else "optimize")
     log = out / "bench.log"
     if not args.partial:

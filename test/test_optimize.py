@@ -286,6 +286,29 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys, param, extra, message):
     assert not out.exists()
 
 
+def test_unknown_sampler_is_one_line_exit_2(tmp_path, capsys):
+    f = tmp_path / "opt.yaml"
+    f.write_text(GOOD.replace("PARAM", "{key: links.1.material, choices: [S355]}").replace("CONSTRAINTS", "[]")
+                 .replace("    trials: 2\n", "    trials: 2\n    sampler: cmaes\n"))
+    rc = main(["optimize", str(f), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "study.optimize.sampler = 'cmaes' is not one of nsga2, tpe" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_tpe_sampler_searches_the_same_space(tmp_path):
+    import dataclasses
+
+    spec = toy_spec(trials=24, population=8)
+    run = run_toy(dataclasses.replace(spec, sampler="tpe"), tmp_path / "tpe")
+    rows = read_csv(run.csv_path)
+    assert len(rows) == 24 and all(r["status"] == "ok" for r in rows)
+    points = {(float(r[X1]), float(r[X2])) for r in rows}
+    assert {(0.0, 0.0), (1.0, 1.0)} <= points and len(points) == 24     # corners first, then no repeats
+    # after its 8 random start-up trials TPE concentrates on the front (x2 = 0 of ZDT1)
+    assert np.median([float(r[X2]) for r in rows[8:]]) < np.median([float(r[X2]) for r in rows[4:8]])
+
+
 def test_all_excluding_constraint_is_exit_2_before_simulating(tmp_path, capsys):
     rc, err, out = _cli(tmp_path, capsys, constraints='["links.1.section.t > 0.01"]')
     assert rc == 2 and err.count("\n") == 1 and "exclude every one of" in err, err

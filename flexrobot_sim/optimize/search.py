@@ -118,8 +118,13 @@ def _sampler(spec: OptimizeSpec, seed: int, n: int, constraint: dict[int, float]
         # constraints_func is deprecated in optuna 5 for Trial.set_constraint, which needs the live
         # Trial object: a resumed run tells trials asked by the killed process by number
         warnings.simplefilter("ignore", FutureWarning)
-        return optuna.samplers.NSGAIISampler(population_size=spec.population, seed=(seed * 1_000_003 + n) % 2 ** 32,
-                                             constraints_func=lambda t: [constraint.get(t.number, 1.0)])
+        seed_n = (seed * 1_000_003 + n) % 2 ** 32
+        constraints = lambda t: [constraint.get(t.number, 1.0)]  # noqa: E731
+        if spec.sampler == "tpe":        # multi-objective TPE; its first `population` trials are random
+            return optuna.samplers.TPESampler(n_startup_trials=spec.population, seed=seed_n, multivariate=True,
+                                              constraints_func=constraints)
+        return optuna.samplers.NSGAIISampler(population_size=spec.population, seed=seed_n,
+                                             constraints_func=constraints)
 
 
 def initial_corners(spec: OptimizeSpec) -> list[dict]:

@@ -5,7 +5,8 @@
       optimize:
         trials: 200                     # simulations (points pruned by the constraints do not count)
         seed: 1
-        population: 20                  # NSGA-II population size
+        population: 20                  # NSGA-II population size (TPE: its random start-up trials)
+        sampler: nsga2                  # or tpe (optuna's multi-objective TPE)
         objectives: [J_m, J_osc]        # or [J_m, J_osc, lifetime] (lifetime maximised)
         required_life_h: 20000          # default: study.fatigue.required_life_h
         parameters:
@@ -31,7 +32,8 @@ from flexrobot_sim.criteria import ALIASES, CRITERIA
 from flexrobot_sim.study.expr import Expression
 from flexrobot_sim.study.spec import DISPLAY_UNITS, StudySpec, parse_study
 
-_KEYS = {"trials", "seed", "population", "objectives", "required_life_h", "parameters"}
+_KEYS = {"trials", "seed", "population", "sampler", "objectives", "required_life_h", "parameters"}
+SAMPLERS = ("nsga2", "tpe")
 _PARAM_KEYS = {"key", "label", "unit", "low", "high", "log", "step", "choices"}
 DEFAULT_TRIALS = 100
 DEFAULT_POPULATION = 20
@@ -104,6 +106,7 @@ class OptimizeSpec:
     trials: int
     seed: int
     population: int
+    sampler: str
     canonical: dict
 
     @property
@@ -253,12 +256,19 @@ def parse_optimize(data, source=None) -> OptimizeSpec:
         trials=_int(o.get("trials", DEFAULT_TRIALS), "study.optimize.trials", 1),
         seed=_int(o.get("seed", 0), "study.optimize.seed", 0),
         population=_int(o.get("population", DEFAULT_POPULATION), "study.optimize.population", 2),
-        canonical={})
+        sampler=_sampler_name(o.get("sampler", SAMPLERS[0])), canonical={})
     canonical = {**study.canonical, "optimize": {
         "parameters": [[p.key, p.low, p.high, p.log, p.step, list(p.choices) if p.categorical else None]
                        for p in params],
-        "objectives": list(objectives), "required_life_h": life, "population": spec.population}}
+        "objectives": list(objectives), "required_life_h": life, "population": spec.population,
+        **({"sampler": spec.sampler} if spec.sampler != SAMPLERS[0] else {})}}
     return OptimizeSpec(**{**spec.__dict__, "canonical": canonical})
+
+
+def _sampler_name(value) -> str:
+    if value not in SAMPLERS:
+        raise UserError(f"study.optimize.sampler = {value!r} is not one of {', '.join(SAMPLERS)}")
+    return str(value)
 
 
 def load_optimize(path) -> OptimizeSpec:
