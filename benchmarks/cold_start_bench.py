@@ -4,9 +4,10 @@ and the first `make demo`; wall times, the time to each command's first output l
 ratios against the issue's targets.
 
 The clone is `git clone` of this work tree plus its uncommitted and untracked files (git ls-files
--co --exclude-standard), so it measures the tree as it is.  The venv is new (pip reuses its wheel
-cache and the machine's local indexes); numba's cache starts empty (`__pycache__` of the clone,
-NUMBA_CACHE_DIR unset).  Takes a few minutes; run it on a quiet machine.
+-co --exclude-standard), so it measures the tree as it is.  The venv is new and so are the
+package caches, as on a fresh machine (uv's cache in a new temporary directory, pip's off);
+numba's cache starts empty (`__pycache__` of the clone, NUMBA_CACHE_DIR unset).  Takes a few
+minutes; run it on a quiet machine.
 
 Usage: python benchmarks/cold_start_bench.py [--keep] [--no-demo]
 """
@@ -77,6 +78,7 @@ def main() -> int:
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="flexrobot-cold-"))
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "VIRTUAL_ENV", "PYTHONPATH")}
+    env.update(UV_CACHE_DIR=str(tmp / "uv-cache"), PIP_NO_CACHE_DIR="1")      # no package cache either
     try:
         repo = fresh_clone(tmp / "flexrobot")
         print(f"== fresh clone in {repo}", flush=True)

@@ -62,7 +62,7 @@ class MarkerSettings:
     rate_hz: float = 30.0           # frames per second of sim time; 0 = no markers
     frame_id: str = "world"
     exaggeration: float = 20.0      # elastic coordinates x this in the drawn links
-    path_points: int = 150          # end-effector path length, frames (5 s at 30 Hz)
+    path_points: int = 60           # end-effector path length, frames (2 s at 30 Hz)
 
     def __post_init__(self):
         if not (isinstance(self.rate_hz, int | float) and math.isfinite(self.rate_hz) and self.rate_hz >= 0):
@@ -103,12 +103,13 @@ def _vm(x: np.ndarray, M: np.ndarray) -> np.ndarray:
     return (x[:, :, None] * M[None]).sum(axis=1)
 
 
-def _rot_axis(axis_terms, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues rotations (F, 3, 3) by F angles about one unit axis, given as (I, a a^T, [a]x)
-    (kinematics._rot_axis)."""
-    eye, aa, K = axis_terms
+def _joint_rotation(joint_terms, angle: np.ndarray) -> np.ndarray:
+    """R_j Rot(a, angle) (F, 3, 3) for F angles: the joint's fixed rotation R_j times the Rodrigues
+    rotation about its unit axis a (kinematics._rot_axis), from the terms (R_j a a^T, R_j (I - a a^T),
+    R_j [a]x): one product per joint and frame instead of two."""
+    Raa, Rperp, RK = joint_terms
     c, s = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
-    return aa + c * (eye - aa) + s * K
+    return Raa + c * Rperp + s * RK
 
 
 def _cardan_xyz(phi: np.ndarray) -> np.ndarray:
@@ -175,10 +176,11 @@ class ArmGeometry:
         self.link_width_m = np.asarray(link_width_m, dtype=float)          # outer size of each section
         self.point_yz3 = np.column_stack([np.zeros(len(self.point_yz)), self.point_yz])
         eye = np.eye(3)
-        self.axis_terms = []
-        for a in np.asarray(D.j_axis, dtype=float):
+        self.joint_terms = []
+        for a, R in zip(np.asarray(D.j_axis, dtype=float), np.asarray(D.j_R, dtype=float), strict=True):
             K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-            self.axis_terms.append((eye, np.outer(a, a), K))
+            aa = np.outer(a, a)
+            self.joint_terms.append((R @ aa, R @ (eye - aa), R @ K))
         self.links = []
         for lk in range(D.l_L.size):
             e0, ne, npk = int(D.l_e0[lk]), int(D.l_ne[lk]), int(D.l_np[lk])
@@ -220,7 +222,7 @@ class ArmGeometry:
         roots = [None] * D.l_L.size
         for j in range(nj):
             r = r + _mv(A, D.j_off[j])
-            A = _mm(_mm(A, D.j_R[j]), _rot_axis(self.axis_terms[j], q_A[:, j]))
+            A = _mm(A, _joint_rotation(self.joint_terms[j], q_A[:, j]))
             hous[:, j] = r + _mv(A, D.h_c[j])
             hA[:, j] = A
             nodes.append(hous[:, j])

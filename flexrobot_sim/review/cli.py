@@ -81,29 +81,31 @@ def _checked_outputs(args, src):
 
 
 def run(args) -> int:
-    # why: review loads matplotlib and rerun; this module must stay light
-    from .review import ReviewOptions, describe, is_study_dir, review
-
     if args.haigh is not None:
         haigh_code(args.haigh)       # UserError naming the bad value, before any work
     if args.miner is not None:
         miner_code(args.miner)
     if args.material is not None:
         get_material(args.material)
-    options = ReviewOptions(exaggeration=args.exaggeration, frame_rate_hz=args.frame_rate,
-                            fatigue=not args.no_fatigue, haigh=args.haigh, miner=args.miner,
-                            angles_deg=parse_angles(args.angles) if args.angles else None,
-                            material=args.material, runs=args.runs,
-                            figures_dir=Path(args.figures) if args.figures else None)
+    angles_deg = parse_angles(args.angles) if args.angles else None
     src = Path(args.input)
+    out = _checked_outputs(args, src)
+    if args.screenshot is not None and out is None and (args.spawn or args.connect):
+        raise UserError("--screenshot renders the recording file: give -o FILE.rrd as well")
+    # loading rerun and matplotlib and reading the input take seconds: say what is under way at once
+    print(f"review: reading {str(src)!r} ...", flush=True)
+    # why: review loads matplotlib and rerun; this module must stay light
+    from .review import ReviewOptions, describe, is_study_dir, review
+
     if args.connect is not None:
         # why: sinks loads rerun; this module must stay light
         from .sinks import check_viewer, grpc_url
 
         check_viewer(grpc_url(args.connect))    # refused or silent: one line now, not a hang later
-    out = _checked_outputs(args, src)
-    if args.screenshot is not None and out is None and (args.spawn or args.connect):
-        raise UserError("--screenshot renders the recording file: give -o FILE.rrd as well")
+    options = ReviewOptions(exaggeration=args.exaggeration, frame_rate_hz=args.frame_rate,
+                            fatigue=not args.no_fatigue, haigh=args.haigh, miner=args.miner,
+                            angles_deg=angles_deg, material=args.material, runs=args.runs,
+                            figures_dir=Path(args.figures) if args.figures else None)
     if out is None and not (args.spawn or args.connect):
         out = src / "review.rrd" if is_study_dir(src) else src.with_suffix(".rrd")
     try:
