@@ -31,18 +31,16 @@ from flexrobot_sim.simulate import Simulator
 
 
 @njit(cache=True)
-def _loop_direct(q, dq, tau, D, n):
+def _loop(q, dq, tau, D, recursive, n):
+    """n evaluations of the recursive or the direct forward dynamics, compiled (no Python dispatch
+    timed); one top-level function, not a closure per path: numba caches closures under a
+    per-process key, so those would compile again in every run."""
     s = 0.0
     for _ in range(n):
-        s += direct.accelerations(q, dq, tau, D)[0]
-    return s
-
-
-@njit(cache=True)
-def _loop_recursive(q, dq, tau, D, n):
-    s = 0.0
-    for _ in range(n):
-        s += sd.accelerations(q, dq, tau, D)[0]
+        if recursive:
+            s += sd.accelerations(q, dq, tau, D)[0]
+        else:
+            s += direct.accelerations(q, dq, tau, D)[0]
     return s
 
 
@@ -130,8 +128,8 @@ def main(argv=None) -> int:
         M, _ = direct.mass_and_rhs(q, dq, tau, D)
         sc = 1.0 / np.sqrt(np.diag(M))
         bound = float(np.finfo(float).eps * np.linalg.cond(M * sc[:, None] * sc[None, :]))
-        t_dir = best_time(_loop_direct, (q, dq, tau, D), repeats=args.repeats)
-        t_rec = best_time(_loop_recursive, (q, dq, tau, D), repeats=args.repeats)
+        t_dir = best_time(_loop, (q, dq, tau, D, False), repeats=args.repeats)
+        t_rec = best_time(_loop, (q, dq, tau, D, True), repeats=args.repeats)
         if args.no_steps:
             s_dir = s_rec = math.nan
         else:

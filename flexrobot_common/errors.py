@@ -8,6 +8,15 @@ class UserError(Exception):
     """Bad input from the user (file, option, parameter); the message names what is wrong."""
 
 
+def choice_index(value, choices: tuple[str, ...], what: str) -> int:
+    """The position of `value` in `choices` (e.g. a method's code for the compiled kernels);
+    otherwise UserError "unknown <what> 'value' (choose from a, b, ...)"."""
+    try:
+        return choices.index(value)
+    except ValueError:
+        raise UserError(f"unknown {what} {value!r} (choose from {', '.join(choices)})") from None
+
+
 class FlexrobotWarning(UserWarning):
     """A doubtful but accepted input or result (e.g. motors saturated for much of the task)."""
 

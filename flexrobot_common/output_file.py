@@ -18,10 +18,10 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import stat
 from pathlib import Path
 
 from .errors import UserError
+from .user_file import refuse_non_regular
 
 EXIT_ENVIRONMENT = 1
 _TEMP_NAME = re.compile(r"^\.(?P<name>.+?)(?:\.\d+)?\.part$")
@@ -81,10 +81,7 @@ def check_output(path, option: str, *, inputs=(), suffix: str | None = None) -> 
         return p
     except OSError as exc:
         raise OutputError(f"cannot write {str(p)!r}: {exc.strerror}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise UserError(f"{option} {str(p)!r} is a directory")
-    if not stat.S_ISREG(st.st_mode):
-        raise UserError(f"{option} {str(p)!r} is not a regular file (a device, pipe or socket)")
+    refuse_non_regular(st, f"{option} {str(p)!r}")
     return p
 
 

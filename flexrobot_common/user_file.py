@@ -16,6 +16,15 @@ MAX_TABLE_BYTES = 1 << 30     # CSV stress histories may be long
 MAX_RECORDING_BYTES = 1 << 40  # MCAP runs are read chunk by chunk: only devices and FIFOs are refused
 
 
+def refuse_non_regular(st: os.stat_result, name: str) -> None:
+    """One UserError '<name> is a directory' or '<name> is not a regular file (...)' unless `st`
+    (os.stat of an existing path) is a regular file; name: how messages name it."""
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError(f"{name} is a directory")
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"{name} is not a regular file (a device, pipe or socket)")
+
+
 def checked_regular_file(path, what: str, *, max_bytes: int = MAX_TEXT_BYTES) -> Path:
     """`path` as a Path after checking it is an existing regular file of at most `max_bytes`;
     otherwise one UserError naming it as '<what> file'."""
@@ -26,10 +35,7 @@ def checked_regular_file(path, what: str, *, max_bytes: int = MAX_TEXT_BYTES) ->
         raise UserError(f"{what} file {str(p)!r} not found") from None
     except OSError as exc:
         raise UserError(f"cannot read {what} file {str(p)!r}: {exc.strerror}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise UserError(f"{what} file {str(p)!r} is a directory")
-    if not stat.S_ISREG(st.st_mode):
-        raise UserError(f"{what} file {str(p)!r} is not a regular file (a device, pipe or socket)")
+    refuse_non_regular(st, f"{what} file {str(p)!r}")
     if st.st_size > max_bytes:
         raise UserError(f"{what} file {str(p)!r} is {st.st_size / 2**20:.1f} MiB, more than the "
                         f"{max_bytes / 2**20:.0f} MiB a {what} file may have")

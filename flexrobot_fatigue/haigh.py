@@ -24,7 +24,7 @@ sigma_W for compressive mean stress (no credit taken for compression).
 import numpy as np
 from numba import njit
 
-from flexrobot_common.errors import UserError
+from flexrobot_common.errors import choice_index
 
 HAIGH_METHODS = ("fkm", "goodman")
 FKM, GOODMAN = 0, 1
@@ -32,10 +32,7 @@ FKM, GOODMAN = 0, 1
 
 def haigh_code(method: str) -> int:
     """Integer code of a Haigh method name (for the compiled kernels); UserError when unknown."""
-    try:
-        return HAIGH_METHODS.index(method)
-    except ValueError:
-        raise UserError(f"unknown Haigh method {method!r} (choose from {', '.join(HAIGH_METHODS)})") from None
+    return choice_index(method, HAIGH_METHODS, "Haigh method")
 
 
 @njit(cache=True)

@@ -13,7 +13,7 @@ A zero endurance amplitude (Goodman at sigma_m >= R_m) gives N = 0, i.e. infinit
 import numpy as np
 from numba import njit
 
-from flexrobot_common.errors import UserError
+from flexrobot_common.errors import choice_index
 
 MINER_VARIANTS = ("original", "elementary", "haibach")
 ORIGINAL, ELEMENTARY, HAIBACH = 0, 1, 2
@@ -21,10 +21,7 @@ ORIGINAL, ELEMENTARY, HAIBACH = 0, 1, 2
 
 def miner_code(variant: str) -> int:
     """Integer code of a Miner variant name (for the compiled kernels); UserError when unknown."""
-    try:
-        return MINER_VARIANTS.index(variant)
-    except ValueError:
-        raise UserError(f"unknown Miner variant {variant!r} (choose from {', '.join(MINER_VARIANTS)})") from None
+    return choice_index(variant, MINER_VARIANTS, "Miner variant")
 
 
 @njit(cache=True)

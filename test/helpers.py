@@ -185,4 +185,13 @@ def write_stress_mcap(path, t_ns, sigma_pa, tau_pa, point_names, materials=None,
         w.finish()
 
 
+def write_string_mcap(path, topic="/chatter", data="hi"):
+    """An MCAP file of one std_msgs/msg/String message on `topic` (not a stress recording)."""
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
+        w.write_message(topic, schema, {"data": data}, log_time=1)
+        w.finish()
+
+
 # --- reading recordings back ---------------------------------------------------------------------

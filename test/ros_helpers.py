@@ -12,6 +12,8 @@ from pathlib import Path
 
 import yaml
 
+from flexrobot_common.environ import environ_restored
+
 REPO = Path(__file__).resolve().parent.parent
 MODULES = {
     "sim_node": "flexrobot_sim.nodes.sim_node",
@@ -86,25 +88,20 @@ def ros_node(env: dict, name: str = "test_probe"):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")}
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node(name, context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    try:
-        yield node, ex
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    with environ_restored(("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node(name, context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        try:
+            yield node, ex
+        finally:
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
 
 
 def collect(node, topic: str, type_cls, out: list, qos=None):

@@ -12,7 +12,7 @@ from flexrobot_fatigue.cli import main as fatigue_main
 from flexrobot_fatigue.material import get_material
 
 sys.path.insert(0, str(Path(__file__).parent))
-from helpers import write_stress_mcap  # noqa: E402
+from helpers import write_stress_mcap, write_string_mcap  # noqa: E402
 
 FLEXROBOT = Path(sys.executable).parent / "flexrobot"
 PER_PERIOD = 40
@@ -111,14 +111,8 @@ def test_truncated_mcap_needs_allow_truncated(tmp_path):
 
 
 def test_foreign_mcap_is_one_line_error(tmp_path):
-    from mcap_ros2.writer import Writer
-
     path = tmp_path / "other.mcap"
-    with open(path, "wb") as f:
-        w = Writer(f)
-        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
-        w.write_message("/chatter", schema, {"data": "hi"}, log_time=1)
-        w.finish()
+    write_string_mcap(path)
     res = run_cli(path)
     assert res.returncode == 2 and res.stderr.count("\n") == 1
     assert "no /flexrobot/stress topic" in res.stderr and "Traceback" not in res.stderr

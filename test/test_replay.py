@@ -3,7 +3,7 @@
 
 import numpy as np
 import pytest
-from helpers import joint_trajectory_definition, write_stress_mcap
+from helpers import joint_trajectory_definition, write_stress_mcap, write_string_mcap
 from mcap_ros2.writer import Writer
 
 from flexrobot_common import topics
@@ -64,22 +64,14 @@ def test_truncated_file_is_an_error_unless_allowed(tmp_path):
 
 def test_foreign_mcap_names_the_missing_topic(tmp_path):
     path = tmp_path / "foreign.mcap"
-    with open(path, "wb") as f:
-        w = Writer(f)
-        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
-        w.write_message("/chatter", schema, {"data": "hello"}, log_time=1)
-        w.finish()
+    write_string_mcap(path, data="hello")
     with pytest.raises(UserError, match=r"no /flexrobot/stress topic.*/chatter"):
         read_stress_series(path)
 
 
 def test_stress_topic_of_another_type_is_rejected(tmp_path):
     path = tmp_path / "wrongtype.mcap"
-    with open(path, "wb") as f:
-        w = Writer(f)
-        schema = w.register_msgdef("std_msgs/msg/String", "string data\n")
-        w.write_message(topics.STRESS, schema, {"data": "x"}, log_time=1)
-        w.finish()
+    write_string_mcap(path, topics.STRESS, "x")
     with pytest.raises(UserError, match="std_msgs/msg/String"):
         read_stress_series(path)
 

@@ -52,43 +52,26 @@ from flexrobot_fatigue.periodic import PeriodicEstimate
 from flexrobot_fatigue.replay import read_stress_series
 
 
-class FatigueAnalysis:
+class FatigueAnalysis(fatigue_params.AnalysisCore):
     """The ROS-free core: materials, accumulators, message checks, outputs."""
 
     def __init__(self, *, material: str = "", angles_deg=None, haigh: str = "fkm", miner: str = "original",
                  materials_path: str | None = None, feed_block_samples: int = 1000):
-        self.angles_deg, self.materials = fatigue_params.checked_analysis(material, angles_deg, haigh, miner, materials_path)
-        self.haigh, self.miner = haigh, miner
-        self.material = material
+        super().__init__(material=material, angles_deg=angles_deg, haigh=haigh, miner=miner,
+                         materials_path=materials_path)
         if int(feed_block_samples) < 1:
             raise UserError(f"feed_block_samples must be >= 1, got {feed_block_samples}")
         self.feed_block_samples = int(feed_block_samples)
-        self.point_materials: dict[str, str] | None = None
-        self.checker = stress_input.StressChecker()
-        self.accs: dict = {}
-        self.run_id: str | None = None                # the current run's id (None: no run info yet)
         # accepted samples not yet fed: (t_s, sigma, tau) chunks, columns in _pending_points order
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending_points: list[str] = []
         self._pending_samples = 0
         self._last_t_s: float | None = None           # the float time the accumulators last got
-        self.run_start_ns: int | None = None
         self.last_t_ns: int | None = None
         self.dt_ns = 0
-        self.samples = 0
-        self.messages = 0
-        self.rejected = 0
-        self.runs = 0
 
         # the published estimate: the last completed task cycle as the periodic steady state
         self.periodic = PeriodicEstimate(angles_deg=self.angles_deg, haigh=haigh, miner=miner)
-
-    @property
-    def ready(self) -> bool:
-        """A run described (run info) or given up waiting for one (point_materials set): stresses
-        wait for their run's description even with the material parameter, so a run's first
-        messages cannot land in the previous run."""
-        return self.point_materials is not None
 
     def material_for(self, point: str):
         name = self.material or (self.point_materials or {}).get(point) or DEFAULT_MATERIAL

@@ -12,6 +12,7 @@ from flexrobot_fatigue.accumulator import load_kernels as load_accumulator_kerne
 from flexrobot_fatigue.cutting_plane import as_angles_deg
 from flexrobot_fatigue.haigh import haigh_code
 from flexrobot_fatigue.material import DEFAULT_MATERIAL, load_materials
+from flexrobot_fatigue.nodes.stress_input import StressChecker
 from flexrobot_fatigue.periodic import analyse_period
 from flexrobot_fatigue.woehler import miner_code
 
@@ -37,6 +38,36 @@ def checked_analysis(material: str, angles_deg, haigh: str, miner: str, material
     if material and material not in materials:
         raise UserError(f"unknown material {material!r} (known: {', '.join(sorted(materials))})")
     return angles, materials
+
+
+class AnalysisCore:
+    """What the ROS-free cores of the fatigue node and the lifetime monitor share: the analysis
+    settings (checked by checked_analysis) and the run state stress_input.StressInput reads and
+    writes (ready, accs, run_id, point_materials, rejected); each core adds start_run and
+    feed_message and counts runs, messages and samples."""
+
+    def __init__(self, *, material: str, angles_deg, haigh: str, miner: str, materials_path: str | None,
+                 adopt_points: bool = True):
+        self.material = material
+        self.angles_deg, self.materials = checked_analysis(material, angles_deg, haigh, miner, materials_path)
+        self.haigh, self.miner = haigh, miner
+        self.point_materials: dict[str, str] | None = None
+        self.checker = StressChecker(adopt_points=adopt_points)
+        self.accs: dict = {}
+        self.run_id: str | None = None                # the current run's id (None: no run info yet)
+        self.run_start_ns: int | None = None
+        self.runs = 0
+        self.messages = 0
+        self.samples = 0
+        self.rejected = 0
+
+    @property
+    def ready(self) -> bool:
+        """A run described (run info) or given up waiting for one (point_materials set): stresses
+        wait for their run's description even with the material parameter, so a run's first
+        messages cannot land in the previous run, and a restarted monitor holds its first messages
+        until the run info tells whether they start a new run."""
+        return self.point_materials is not None
 
 
 def load_kernels(materials: dict) -> None:

@@ -48,34 +48,18 @@ STATE_FORMAT = "flexrobot.lifetime_monitor"
 STATE_VERSION = 1
 
 
-class ServiceLife:
+class ServiceLife(fatigue_params.AnalysisCore):
     """ROS-free core: the service-life accumulators and their persistent state."""
 
     def __init__(self, *, material: str = "", angles_deg=None, haigh="fkm", miner="original",
                  materials_path: str | None = None, design_life_s: float = 0.0):
-        self.material = material
-        self.angles_deg, self.materials = fatigue_params.checked_analysis(material, angles_deg, haigh, miner, materials_path)
-        self.haigh, self.miner = haigh, miner
+        super().__init__(material=material, angles_deg=angles_deg, haigh=haigh, miner=miner,
+                         materials_path=materials_path, adopt_points=False)
         self.design_life_s = float(design_life_s)
-        self.point_materials: dict[str, str] | None = None
-        self.checker = stress_input.StressChecker(adopt_points=False)
-        self.accs: dict = {}
-        self.run_id: str | None = None     # the current run's id (None: no run info yet)
         self.run_new = True                # the current run has no accepted sample yet
         self.offset_s = 0.0                # service time = offset_s + sim time of the run
-        self.run_start_ns: int | None = None
         self.run_last_ns: int | None = None
         self.dt_s = 0.0
-        self.runs = 0
-        self.messages = 0
-        self.samples = 0
-        self.rejected = 0
-
-    @property
-    def ready(self) -> bool:
-        """A run described (or given up waiting, point_materials set): a restarted monitor
-        holds its first messages until the run info tells whether they start a new run."""
-        return self.point_materials is not None
 
     def _material(self, point: str):
         name = self.material or (self.point_materials or {}).get(point) or DEFAULT_MATERIAL

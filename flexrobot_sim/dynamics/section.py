@@ -80,40 +80,23 @@ def _check_choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
 
 
 class Section:
-    """Common interface of the profiles; subclasses define the geometry."""
+    """Common interface of the profiles; subclasses define the geometry (the properties declared
+    here), the refined torsion model and the transverse shear flow."""
 
     profile: str
     t_m: float
     torsion: str
     points: str
 
-    # -- subclass hooks -------------------------------------------------------------------------
-    def _median_dims(self) -> tuple[float, float]:
-        raise NotImplementedError
+    # -- the geometry of each profile (properties of the subclasses) ----------------------------
+    area_m2: float
+    I_y_m4: float
+    I_z_m4: float
+    A_m_m2: float                         # area enclosed by the wall's median line (Bredt)
+    perimeter_median_m: float             # length of the wall's median line
+    stress_points: tuple[StressPoint, ...]
 
-    # -- properties -----------------------------------------------------------------------------
-    @property
-    def area_m2(self) -> float:
-        raise NotImplementedError
-
-    @property
-    def I_y_m4(self) -> float:
-        raise NotImplementedError
-
-    @property
-    def I_z_m4(self) -> float:
-        raise NotImplementedError
-
-    @property
-    def A_m_m2(self) -> float:
-        """Area enclosed by the wall's median line (Bredt)."""
-        raise NotImplementedError
-
-    @property
-    def perimeter_median_m(self) -> float:
-        """Length of the wall's median line."""
-        raise NotImplementedError
-
+    # -- torsion ----------------------------------------------------------------------------------
     @property
     def I_t_bredt_m4(self) -> float:
         """Bredt's thin-walled torsion constant 4 A_m^2 t / p (Bredt's second formula)."""
@@ -122,20 +105,23 @@ class Section:
     @property
     def I_t_m4(self) -> float:
         """Torsion constant I_t (the paper's I_D) of the selected torsion model."""
-        raise NotImplementedError
+        return self.I_t_bredt_m4 if self.torsion == "bredt" else self._I_t_refined_m4()
 
     @property
     def W_t_m3(self) -> float:
-        """Torsional section modulus: tau = Mx / W_t at the stress points (torsion part)."""
+        """Torsional section modulus: tau = Mx / W_t at the stress points (torsion part); Bredt's
+        first formula 2 A_m t for torsion="bredt"."""
+        return 2.0 * self.A_m_m2 * self.t_m if self.torsion == "bredt" else self._W_t_refined_m3()
+
+    def _I_t_refined_m4(self) -> float:
+        raise NotImplementedError
+
+    def _W_t_refined_m3(self) -> float:
         raise NotImplementedError
 
     def mass_per_length(self, density_kg_m3: float) -> float:
         """Mass per unit length rho A in kg/m."""
         return float(density_kg_m3) * self.area_m2
-
-    @property
-    def stress_points(self) -> tuple[StressPoint, ...]:
-        raise NotImplementedError
 
     @property
     def point_names(self) -> list[str]:
@@ -243,17 +229,11 @@ class _RectangularTube(Section):
         b, h = self._bh()
         return 2.0 * ((b - self.t_m) + (h - self.t_m))
 
-    @property
-    def I_t_m4(self) -> float:
-        if self.torsion == "bredt":
-            return self.I_t_bredt_m4
+    def _I_t_refined_m4(self) -> float:
         # EN 10210-2 / 10219-2 (R_c = 0): Bredt plus the open-wall St-Venant part p t^3 / 3
         return self.I_t_bredt_m4 + self.perimeter_median_m * self.t_m**3 / 3.0
 
-    @property
-    def W_t_m3(self) -> float:
-        if self.torsion == "bredt":
-            return 2.0 * self.A_m_m2 * self.t_m
+    def _W_t_refined_m3(self) -> float:
         t = self.t_m
         return self.I_t_m4 / (t + 2.0 * self.A_m_m2 / self.perimeter_median_m)
 
@@ -388,16 +368,10 @@ class HollowCircle(Section):
     def perimeter_median_m(self) -> float:
         return 2 * math.pi * self._r_m
 
-    @property
-    def I_t_m4(self) -> float:
-        if self.torsion == "bredt":
-            return self.I_t_bredt_m4
+    def _I_t_refined_m4(self) -> float:
         return math.pi / 32 * (self.d_m**4 - self._d_in**4)  # exact polar moment of the annulus
 
-    @property
-    def W_t_m3(self) -> float:
-        if self.torsion == "bredt":
-            return 2.0 * self.A_m_m2 * self.t_m
+    def _W_t_refined_m3(self) -> float:
         return self.I_t_m4 / (self.d_m / 2)
 
     @property

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from rerun.experimental import ViewerClient
 
+from flexrobot_common.environ import environ_restored
 from flexrobot_common.errors import UserError
 
 from .sinks import rerun_executable
@@ -35,24 +36,18 @@ def screenshot(rrd, png, *, time_s: float | None = None, timeline: str = "sim_ti
     if not rrd.is_file():
         raise UserError(f"recording {str(rrd)!r} does not exist")
     png.parent.mkdir(parents=True, exist_ok=True)
-    saved = {k: os.environ.get(k) for k in ("RUST_LOG", "XDG_RUNTIME_DIR")}
-    os.environ.setdefault("RUST_LOG", "error")     # the viewer inherits our stderr: keep it quiet
     runtime = None
-    if not saved["XDG_RUNTIME_DIR"]:
-        runtime = tempfile.mkdtemp(prefix="rerun-xdg-")
-        os.environ["XDG_RUNTIME_DIR"] = runtime
-    try:
-        viewer = ViewerClient.spawn(headless=True, port=_free_port(), executable_path=rerun_executable(),
-                                    hide_welcome_screen=True)
-    except Exception as exc:  # noqa: BLE001 - no graphics adapter etc.: say what is needed
-        raise UserError(f"cannot start a headless rerun viewer ({exc}); it needs a Vulkan driver, e.g. "
-                        f"Debian's mesa-vulkan-drivers") from None
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    with environ_restored(("RUST_LOG", "XDG_RUNTIME_DIR")) as saved:
+        os.environ.setdefault("RUST_LOG", "error")     # the viewer inherits our stderr: keep it quiet
+        if not saved["XDG_RUNTIME_DIR"]:
+            runtime = tempfile.mkdtemp(prefix="rerun-xdg-")
+            os.environ["XDG_RUNTIME_DIR"] = runtime
+        try:
+            viewer = ViewerClient.spawn(headless=True, port=_free_port(), executable_path=rerun_executable(),
+                                        hide_welcome_screen=True)
+        except Exception as exc:  # noqa: BLE001 - no graphics adapter etc.: say what is needed
+            raise UserError(f"cannot start a headless rerun viewer ({exc}); it needs a Vulkan driver, e.g. "
+                            f"Debian's mesa-vulkan-drivers") from None
     try:
         viewer.open(str(rrd))
         deadline = time.monotonic() + load_timeout_s

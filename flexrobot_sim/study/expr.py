@@ -96,19 +96,19 @@ class _Parser:
             raise UserError(f"constraint {self.text!r}: unexpected {self.peek()[1]!r}")
         return fn
 
-    def or_(self):
-        parts = [self.and_()]
-        while self.at("or"):
+    def _joined(self, word: str, operand, combine):
+        """operand (word operand)*: one operand as it is, more combined by any/all (short-circuit)."""
+        parts = [operand()]
+        while self.at(word):
             self.take()
-            parts.append(self.and_())
-        return parts[0] if len(parts) == 1 else (lambda env: any(bool(p(env)) for p in parts))
+            parts.append(operand())
+        return parts[0] if len(parts) == 1 else (lambda env: combine(bool(p(env)) for p in parts))
+
+    def or_(self):
+        return self._joined("or", self.and_, any)
 
     def and_(self):
-        parts = [self.not_()]
-        while self.at("and"):
-            self.take()
-            parts.append(self.not_())
-        return parts[0] if len(parts) == 1 else (lambda env: all(bool(p(env)) for p in parts))
+        return self._joined("and", self.not_, all)
 
     def not_(self):
         if self.at("not"):

@@ -23,6 +23,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.progress import Progress as RichProgress
 
+from flexrobot_common.environ import environ_restored
 from flexrobot_common.errors import UserError
 from flexrobot_sim.review.live import LiveStudyLogger
 from flexrobot_sim.study import evaluate as _evaluate
@@ -50,17 +51,10 @@ _ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NU
 def _start_forkserver_single_threaded() -> None:
     """Start the forkserver with one BLAS/OpenMP thread per worker (the pool is the parallelism;
     more threads per process would oversubscribe the cores). The caller's environment is restored."""
-    saved = {k: os.environ.get(k) for k in _ONE_THREAD}
-    try:
+    with environ_restored(_ONE_THREAD):
         for k in _ONE_THREAD:
             os.environ.setdefault(k, "1")
         forkserver.ensure_running()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 class LocalExecutor:
