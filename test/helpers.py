@@ -3,6 +3,7 @@ cases, a rigid-body reference arm, synthetic stress series and stress MCAP files
 
 import copy
 import math
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -195,3 +196,16 @@ def write_string_mcap(path, topic="/chatter", data="hi"):
 
 
 # --- reading recordings back ---------------------------------------------------------------------
+
+
+def committed_configs(out: Path, timeout_s: float = 5.0) -> int:
+    """Configurations (or trials) committed to out/study.sqlite so far, read-only; 0 while the
+    store does not exist yet or is locked longer than timeout_s."""
+    try:
+        con = sqlite3.connect(f"file:{out / 'study.sqlite'}?mode=ro", uri=True, timeout=timeout_s)
+        try:
+            return con.execute("SELECT count(*) FROM configs").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0

@@ -11,7 +11,6 @@ x1 < R / 1e4 - 0.1.
 import math
 import os
 import signal
-import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import committed_configs
 
 from flexrobot_common.errors import UserError
 from flexrobot_sim.cli import main
@@ -59,11 +59,18 @@ def toy_mass(robot_path, overrides):
     return 1.0
 
 
-def toy_spec(required_life_h=1.0, trials=200, population=20, constraints=(), fixed=None, objectives=None):
+def toy_spec(required_life_h=1.0, trials=200, population=20, constraints=(), fixed=None, objectives=None,
+             sampler="nsga2", search_life_h=None):
+    """The toy's study; the sampler explicit (the tests' bounds were measured per sampler; None:
+    the default); search_life_h: optimize.required_life_h (None: the study's required_life_h)."""
     o = {"trials": trials, "seed": 3, "population": population,
          "parameters": [{"key": X1, "low": 0.0, "high": 1.0}, {"key": X2, "low": 0.0, "high": 1.0}]}
+    if sampler is not None:
+        o["sampler"] = sampler
     if objectives:
         o["objectives"] = objectives
+    if search_life_h is not None:
+        o["required_life_h"] = search_life_h
     return parse_optimize({"study": {"name": "zdt1", "set": fixed or {}, "parameters": [],
                                      "reference": {X1: 0.0, X2: 0.0}, "constraints": list(constraints),
                                      "fatigue": {"required_life_h": required_life_h}, "optimize": o}})
@@ -111,18 +118,34 @@ def toy_run(tmp_path_factory):
     return run_toy(toy_spec(trials=100, population=16), tmp_path_factory.mktemp("opt") / "zdt1")
 
 
-def test_front_within_distance_of_the_known_front(toy_run):
-    rows = read_csv(toy_run.csv_path)
+@pytest.fixture(scope="module")
+def tpe_toy_run(tmp_path_factory):
+    return run_toy(toy_spec(trials=100, population=16, sampler="tpe"), tmp_path_factory.mktemp("opt") / "zdt1_tpe")
+
+
+def _check_front(run, near_max: float, cover_max: float, hv_min: float) -> None:
+    rows = read_csv(run.csv_path)
     assert sum(r["status"] == "ok" for r in rows) == 100
-    # 100 trials, seed 3, population 16, one worker (measured: 0.084, 0.168, 87 %); random
-    # sampling of the same budget (seed 3) gives 0.30, 0.19, 82 %
     near, cover = front_distance(rows)
-    assert near < 0.1 and cover < 0.2, (near, cover)
+    assert near < near_max and cover < cover_max, (near, cover)
     P = np.array([[float(r["J_m_percent"]) / 100, float(r["J_osc_m"])] for r in rows if r["pareto"] == "1"])
     f1 = np.linspace(0.0, 1.0, 4001)
     true = hypervolume(np.column_stack([f1, 1.0 - np.sqrt(f1)]), [1.1, 1.1])
-    assert hypervolume(P, [1.1, 1.1]) / true > 0.85
-    assert toy_run.result.chosen is not None and toy_run.result.chosen.pareto
+    assert hypervolume(P, [1.1, 1.1]) / true > hv_min
+    assert run.result.chosen is not None and run.result.chosen.pareto
+
+
+def test_front_within_distance_of_the_known_front(toy_run):
+    # NSGA-II (sampler: nsga2), 100 trials, seed 3, population 16, one worker: the bounds were
+    # measured for it (0.084, 0.168, 87 %; 0.096, 0.151, 91 % since the first generation starts
+    # at the corners, 2026-12-18); random sampling of the same budget (seed 3) gives 0.30, 0.19, 82 %
+    _check_front(toy_run, 0.1, 0.2, 0.85)
+
+
+def test_tpe_front_within_distance_of_the_known_front(tpe_toy_run):
+    # TPE (the default sampler), the same toy, budget and seed, 16 random start-up trials
+    # (measured 2026-12-18: 0.025, 0.054, 96.9 %); bounds with the same kind of margin as NSGA-II's
+    _check_front(tpe_toy_run, 0.05, 0.1, 0.95)
 
 
 def test_trials_csv_columns_and_every_lifetime(toy_run):
@@ -165,6 +188,25 @@ def test_life_constraint_never_pareto_nor_chosen(tmp_path):
     assert min(float(r["J_m_percent"]) for r in pareto) >= 20.0 - 1e-9
 
 
+def test_no_life_requirement_keeps_every_simulated_design(tmp_path):
+    from flexrobot_sim.optimize.search import life_constraint
+
+    # optimize.required_life_h 0: the study's 3000 h no longer constrains the search
+    run = run_toy(toy_spec(required_life_h=3000.0, trials=30, population=10, search_life_h=0), tmp_path / "free")
+    rows = read_csv(run.csv_path)
+    assert all(r["feasible"] == "1" for r in rows) and all(r["lifetime_h"] != "" for r in rows)
+    assert any(float(r["lifetime_h"]) < 3000.0 for r in rows)
+    pareto = [r for r in rows if r["pareto"] == "1"]
+    # the corner x1 = 0 (J_m = 0), which the 3000 h requirement excludes, is on the front and chosen
+    assert min(float(r["J_m_percent"]) for r in pareto) == 0.0
+    assert [r["number"] for r in rows if r["chosen"] == "1"] == [min(pareto, key=lambda r: float(r["mass_kg"]))["number"]]
+    assert life_constraint(0.5, 0.0) == 0.0 and life_constraint(None, 0.0) == 1.0
+    assert life_constraint(0.5, 1.0) == 0.5 and life_constraint(math.inf, 1.0) == -1e6
+    assert "required life: none" in run.report_path.read_text()
+    with pytest.raises(UserError, match="required_life_h must be positive"):
+        toy_spec(search_life_h=-1.0)
+
+
 def test_constraint_expressions_prune_before_simulating(tmp_path):
     spec = toy_spec(trials=20, population=6, constraints=["toy.x1 >= 0.5"])
     run = run_toy(spec, tmp_path / "prune")
@@ -178,14 +220,24 @@ def test_constraint_expressions_prune_before_simulating(tmp_path):
     assert not (tmp_path / "none").exists()
 
 
-def test_same_seed_same_trials_and_resume_refuses_another_seed(tmp_path):
-    a = run_toy(toy_spec(trials=10, population=4), tmp_path / "a")
-    b = run_toy(toy_spec(trials=10, population=4), tmp_path / "b")
+@pytest.mark.parametrize("sampler", ["tpe", "nsga2"])
+def test_same_seed_same_trials_and_resume_refuses_another_seed(tmp_path, sampler):
+    # 10 trials with 4 start-up / a population of 4: both samplers past their random start
+    a = run_toy(toy_spec(trials=10, population=4, sampler=sampler), tmp_path / "a")
+    b = run_toy(toy_spec(trials=10, population=4, sampler=sampler), tmp_path / "b")
     assert a.csv_path.read_text().replace("/a/", "/") == b.csv_path.read_text().replace("/b/", "/")
     with pytest.raises(UserError, match="different study"):
-        run_toy(toy_spec(trials=10, population=4), tmp_path / "a", resume=True, seed=4)
-    more = run_toy(toy_spec(trials=13, population=4), tmp_path / "a", resume=True)
+        run_toy(toy_spec(trials=10, population=4, sampler=sampler), tmp_path / "a", resume=True, seed=4)
+    more = run_toy(toy_spec(trials=13, population=4, sampler=sampler), tmp_path / "a", resume=True)
     assert more.evaluated_now == 3 and len(more.result.simulated) == 13
+
+
+def test_default_sampler_is_tpe_and_resume_refuses_another_sampler(tmp_path):
+    spec = toy_spec(trials=6, population=4, sampler=None)
+    assert spec.sampler == "tpe"
+    run_toy(toy_spec(trials=6, population=4, sampler="nsga2"), tmp_path / "n")
+    with pytest.raises(UserError, match="different study"):
+        run_toy(spec, tmp_path / "n", resume=True)
 
 
 def test_lifetime_as_third_objective(tmp_path):
@@ -206,42 +258,35 @@ _CHILD = textwrap.dedent("""
     import test_optimize as t
     from flexrobot_sim.study import runner
     runner._PRELOAD[:] = ["test_optimize"]    # the toy needs no simulation kernels in its workers
-    spec = t.toy_spec(trials={trials}, population=6, fixed={{"toy.sleep_s": 0.05}})
+    spec = t.toy_spec(trials={trials}, population=6, fixed={{"toy.sleep_s": 0.05}}, sampler={sampler!r})
     t.run_toy(spec, {out!r}, resume={resume}, workers=1)
 """)
 
 
-def _child(out: Path, resume: bool, trials: int) -> subprocess.Popen:
-    code = _CHILD.format(here=str(HERE), out=str(out), resume=resume, trials=trials)
+def _child(out: Path, resume: bool, trials: int, sampler: str) -> subprocess.Popen:
+    code = _CHILD.format(here=str(HERE), out=str(out), resume=resume, trials=trials, sampler=sampler)
     return subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
-def _committed(out: Path) -> int:
-    try:
-        con = sqlite3.connect(f"file:{out / 'study.sqlite'}?mode=ro", uri=True, timeout=5)
-        try:
-            return con.execute("SELECT count(*) FROM configs").fetchone()[0]
-        finally:
-            con.close()
-    except sqlite3.Error:
-        return 0
 
 
-def test_resume_after_kill9_gives_the_same_trials(tmp_path):
+@pytest.mark.parametrize("sampler", ["tpe", "nsga2"])
+def test_resume_after_kill9_gives_the_same_trials(tmp_path, sampler):
     trials = 16
-    ref = run_toy(toy_spec(trials=trials, population=6, fixed={"toy.sleep_s": 0.05}), tmp_path / "ref")
+    ref = run_toy(toy_spec(trials=trials, population=6, fixed={"toy.sleep_s": 0.05}, sampler=sampler),
+                  tmp_path / "ref")
     out = tmp_path / "killed"
     for at in (4, 10):                  # two kills at different points of the search
-        proc = _child(out, resume=out.exists(), trials=trials)
+        proc = _child(out, resume=out.exists(), trials=trials, sampler=sampler)
         deadline = time.monotonic() + 120
-        while _committed(out) < at and proc.poll() is None and time.monotonic() < deadline:
+        while committed_configs(out) < at and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
         assert proc.poll() is None, proc.stderr.read().decode()
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
         assert not (out / "trials.csv").exists()
-    proc = _child(out, resume=True, trials=trials)
+    proc = _child(out, resume=True, trials=trials, sampler=sampler)
     assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
     strip = lambda p: p.read_text().replace(str(p.parent), "")  # noqa: E731
     assert strip(out / "trials.csv") == strip(ref.csv_path)

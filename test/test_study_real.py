@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import committed_configs
 
 from flexrobot_fatigue.material import get_material
 from flexrobot_sim.cli import main
@@ -75,14 +76,14 @@ def test_kill_and_resume_reproduces_the_uninterrupted_run(small_reference, tmp_p
     committed, deadline = 0, time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            committed = _committed(out)
+            committed = committed_configs(out, 1.0)
             if committed >= 1:
                 break
             time.sleep(0.02)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)        # the study, its forkserver and its workers
         proc.wait()
-    assert 1 <= committed and _committed(out) < 6, "the kill must land mid-study"
+    assert 1 <= committed and committed_configs(out, 1.0) < 6, "the kill must land mid-study"
     code = main(["study", str(study), "-o", str(out), "--resume", "--workers", "1"])
     assert code == 0
     con = sqlite3.connect(out / "study.sqlite")
@@ -92,15 +93,6 @@ def test_kill_and_resume_reproduces_the_uninterrupted_run(small_reference, tmp_p
     assert not list((out / "runs").glob(".*.part"))
 
 
-def _committed(out: Path) -> int:
-    try:
-        con = sqlite3.connect(f"file:{out / 'study.sqlite'}?mode=ro", uri=True, timeout=1.0)
-        try:
-            return con.execute("SELECT count(*) FROM configs").fetchone()[0]
-        finally:
-            con.close()
-    except sqlite3.Error:
-        return 0
 
 
 def test_dask_local_cluster_matches_the_local_pool(small_reference, tmp_path):

@@ -15,11 +15,12 @@ from flexrobot_sim.study.store import DB_NAME
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "optimize", help="design optimisation: multi-objective search (NSGA-II) with the lifetime as a constraint",
+        "optimize", help="design optimisation: multi-objective search (TPE or NSGA-II) with the lifetime as a constraint",
         description="Search the parameter space of the study file's `optimize:` section (continuous, stepped "
         "or categorical parameters) for the Pareto front of mass change J_m and end-effector oscillation J_osc "
-        "(optionally the lifetime as a third, maximised objective) with optuna's NSGA-II, on the study's load "
-        "case; every trial's fatigue lifetime is estimated and must meet the required life. Trials are "
+        "(optionally the lifetime as a third, maximised objective) with optuna's multi-objective TPE (or "
+        "NSGA-II, optimize.sampler), on the study's load case; every trial's fatigue lifetime is estimated and "
+        "must meet the required life (optimize.required_life_h, 0: none). Trials are "
         "committed to DIR/study.sqlite and DIR/optuna.sqlite as they finish (--resume continues a killed run); "
         "DIR/trials.csv, DIR/report.md and DIR/figures/ at the end.")
     p.add_argument("study", metavar="STUDY.yaml", help="study file with an optimize: section")

@@ -10,6 +10,8 @@ import numpy as np
 from flexrobot_sim.optimize import hypervolume as hv
 from flexrobot_sim.optimize.results import OptimizeResult, TrialRow, objective_matrix
 
+SAMPLER_NAMES = {"nsga2": "NSGA-II", "tpe": "multi-objective TPE"}
+
 
 def _life(r: TrialRow) -> str:
     if r.lifetime_h is None:
@@ -47,9 +49,11 @@ def render_report(result: OptimizeResult, figures: dict[str, Path], out_dir: Pat
     L = [f"# Design optimisation: {study.name}", ""]
     if study.description:
         L += [study.description.strip(), ""]
-    L += ["Multi-objective search (optuna NSGA-II, ask/tell) over the parameters below with the study's "
-          "load case, criteria and fatigue stage (paper Algorithms 1 and 2); the lifetime of every simulated "
-          "trial is estimated and must meet the required life (a constraint of the search).", ""]
+    L += [f"Multi-objective search (optuna {SAMPLER_NAMES[spec.sampler]}, ask/tell) over the parameters below with "
+          "the study's load case, criteria and fatigue stage (paper Algorithms 1 and 2); the lifetime of every "
+          "simulated trial is estimated and " + ("must meet the required life (a constraint of the search)."
+                                                 if spec.required_life_h > 0 else "reported (no life requirement)."),
+          ""]
     L += ["## Chosen design", ""]
     c = result.chosen
     if c is not None:
@@ -70,9 +74,12 @@ def render_report(result: OptimizeResult, figures: dict[str, Path], out_dir: Pat
     n_sim = len(result.simulated)
     L += [f"- objectives: {', '.join(spec.objectives)} ("
           + ("lifetime maximised, the others minimised" if "lifetime" in spec.objectives else "minimised") + ")",
-          f"- required life: {spec.required_life_h:g} h (constraint); m_0 = {result.m0_kg:.4f} kg",
+          (f"- required life: {spec.required_life_h:g} h (constraint)" if spec.required_life_h > 0 else
+           "- required life: none (required_life_h 0; every lifetime is still estimated)")
+          + f"; m_0 = {result.m0_kg:.4f} kg",
           "- constraints: " + ("; ".join(f"`{e.text}`" for e in study.constraints) if study.constraints else "none"),
-          f"- sampler: NSGA-II, population {spec.population}, seed {seed if seed is not None else spec.seed}",
+          f"- sampler: {SAMPLER_NAMES[spec.sampler]}, " + ("population" if spec.sampler == "nsga2" else "random start-up trials")
+          + f" {spec.population}, seed {seed if seed is not None else spec.seed}",
           f"- trials: {n_sim} simulated ({result.counts.get('ok', 0)} ok, {result.counts.get('error', 0)} failed), "
           f"{result.counts.get('skipped', 0)} points pruned by the constraints; "
           f"{sum(r.feasible for r in result.rows)} feasible, {len(result.candidates)} Pareto-optimal"]

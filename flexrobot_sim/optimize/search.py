@@ -1,12 +1,14 @@
-"""The search loop: optuna NSGA-II (ask/tell) over the study's evaluation, durable and parallel.
+"""The search loop: optuna's multi-objective TPE (the default) or NSGA-II, ask/tell, over the
+study's evaluation, durable and parallel.
 
 Each batch asks as many points as there are workers, prunes those the study's constraints
 exclude (status ``skipped``, never simulated, not counted as trials of the budget), simulates
 the rest on the study's executor (local process pool or Dask), estimates the fatigue lifetime
 of every one of them (Algorithm 2, the study's fatigue stage) and tells the results in the
-order of the trial numbers. The lifetime enters NSGA-II as the constraint
-(required_life_h - L) / required_life_h <= 0 (constraints_func, constrained domination of
-Deb et al. 2002), or, with ``objectives: [J_m, J_osc, lifetime]``, also as a third objective.
+order of the trial numbers. The lifetime enters the sampler as the constraint
+(required_life_h - L) / required_life_h <= 0 (constraints_func: TPE's constrained density
+estimate, NSGA-II's constrained domination of Deb et al. 2002), or, with
+``objectives: [J_m, J_osc, lifetime]``, also as a third objective.
 
 Durability: every trial's result is committed to DIR/study.sqlite (the study's store) as it
 arrives, the optimiser's state to DIR/optuna.sqlite (optuna's RDB storage). A kill at any moment
@@ -67,9 +69,12 @@ def trial_task(task: dict) -> dict:
 
 def life_constraint(lifetime_h: float | None, required_life_h: float) -> float:
     """(required - L) / required, clipped to [-1e6, 1] (finite for an infinite life); 1 when no
-    lifetime could be estimated."""
+    lifetime could be estimated; 0 (met) for every estimated lifetime when required_life_h is 0
+    (no requirement)."""
     if lifetime_h is None:
         return 1.0
+    if required_life_h <= 0:
+        return 0.0
     return float(min(1.0, max(-1e6, (required_life_h - lifetime_h) / required_life_h)))
 
 
@@ -109,8 +114,9 @@ def validate_space(spec: OptimizeSpec) -> None:
 
 
 def _sampler(spec: OptimizeSpec, seed: int, n: int, constraint: dict[int, float]):
-    """NSGA-II for asking trial n; constraints_func reads the life constraint told with a trial
-    (NSGA-II stores it with the trial in optuna's storage, so it survives a resume)."""
+    """The sampler (TPE or NSGA-II) for asking trial n; constraints_func reads the life constraint
+    told with a trial (the sampler stores it with the trial in optuna's storage, so it survives a
+    resume)."""
     import optuna  # why: heavy optional dependency, imported when a search runs
 
     with warnings.catch_warnings():
@@ -128,8 +134,9 @@ def _sampler(spec: OptimizeSpec, seed: int, n: int, constraint: dict[int, float]
 
 
 def initial_corners(spec: OptimizeSpec) -> list[dict]:
-    """The box corners that replace random points of NSGA-II's first (random) generation: every
-    corner when they fit in one population, else the two ends of the diagonal (all low, all high).
+    """The box corners that replace random points of the first `population` trials (TPE's random
+    start-up trials, NSGA-II's first generation): every corner when they fit in one population,
+    else the two ends of the diagonal (all low, all high).
     The ends of a mass-stiffness front lie on the faces of the box (thinnest walls, widest tubes),
     which random points reach late (benchmarks/optimize_bench.py)."""
     sets = [p.corners() for p in spec.parameters]
@@ -258,7 +265,7 @@ def _search(spec, out_dir, store, executor, trials, seed, m0, progress, evaluate
         res = assemble(spec, {n: row}, {k: v for k, v in store.fatigue().items() if k == n}, m0).rows[0]
         known = all(getattr(res, OBJECTIVE_COLUMNS[o]) is not None for o in spec.objectives)
         if not res.ok or not known:
-            study.tell(number, state=TrialState.FAIL)       # NSGA-II leaves failed trials out
+            study.tell(number, state=TrialState.FAIL)       # the samplers leave failed trials out
             return
         constraint[number] = life_constraint(res.lifetime_h, spec.required_life_h)
         study.tell(number, values=[float(v) for v in objective_matrix([res], spec.objectives)[0]])

@@ -5,10 +5,10 @@
       optimize:
         trials: 200                     # simulations (points pruned by the constraints do not count)
         seed: 1
-        population: 20                  # NSGA-II population size (TPE: its random start-up trials)
-        sampler: nsga2                  # or tpe (optuna's multi-objective TPE)
+        population: 20                  # TPE: its random start-up trials (nsga2: the population size)
+        sampler: tpe                    # the default, optuna's multi-objective TPE; or nsga2 (NSGA-II)
         objectives: [J_m, J_osc]        # or [J_m, J_osc, lifetime] (lifetime maximised)
-        required_life_h: 20000          # default: study.fatigue.required_life_h
+        required_life_h: 20000          # default: study.fatigue.required_life_h; 0: no life requirement
         parameters:
           - {key: links.1.section.t, low: 0.001, high: 0.006, step: 0.0005, unit: mm}
           - {key: links.1.section.a, low: 0.025, high: 0.045, log: true}
@@ -30,10 +30,13 @@ from flexrobot_common.errors import UserError
 from flexrobot_common.yaml_file import read_yaml
 from flexrobot_sim.criteria import ALIASES, CRITERIA
 from flexrobot_sim.study.expr import Expression
-from flexrobot_sim.study.spec import DISPLAY_UNITS, StudySpec, parse_study
+from flexrobot_sim.study.spec import DISPLAY_UNITS, StudySpec, check_unique_keys, parse_study
 
 _KEYS = {"trials", "seed", "population", "sampler", "objectives", "required_life_h", "parameters"}
 SAMPLERS = ("nsga2", "tpe")
+# TPE, not NSGA-II: on the benchmark (benchmarks/optimize_bench.py, README) TPE reaches the grid's
+# hypervolume in 200 trials for every seed measured, NSGA-II (10 generations of 20) does not
+DEFAULT_SAMPLER = "tpe"
 _PARAM_KEYS = {"key", "label", "unit", "low", "high", "log", "step", "choices"}
 DEFAULT_TRIALS = 100
 DEFAULT_POPULATION = 20
@@ -225,10 +228,7 @@ def parse_optimize(data, source=None) -> OptimizeSpec:
     if not isinstance(raw, list) or not raw:
         raise UserError("study.optimize.parameters: give at least one parameter")
     params = tuple(parse_parameter(p, i) for i, p in enumerate(raw))
-    keys = [p.key for p in params]
-    if len(set(keys)) != len(keys):
-        raise UserError(f"study.optimize.parameters: parameter {next(k for k in keys if keys.count(k) > 1)!r} "
-                        f"repeated")
+    check_unique_keys([p.key for p in params], "study.optimize.parameters")
     # the study's own grid is replaced by one-value axes of the search's keys: the study parser
     # then checks robot, reference, constraints (over these keys), load case and fatigue settings
     axes = [{"key": p.key, "label": p.label, "unit": p.unit, "values": [p.choices[0] if p.categorical else p.low]}
@@ -249,19 +249,20 @@ def parse_optimize(data, source=None) -> OptimizeSpec:
         raise UserError(f"study.optimize.objectives {objectives}: J_m once, then other criteria, none repeated")
     life = o.get("required_life_h", study.required_life_h)
     life = _finite(life, "study.optimize.required_life_h")
-    if life <= 0:
-        raise UserError(f"study.optimize.required_life_h must be positive, got {life:g}")
+    if life < 0:      # 0: no requirement (every design whose lifetime was estimated meets it)
+        raise UserError(f"study.optimize.required_life_h must be positive (or 0: none), got {life:g}")
     spec = OptimizeSpec(
         study=study, parameters=params, objectives=tuple(objectives), required_life_h=life,
         trials=_int(o.get("trials", DEFAULT_TRIALS), "study.optimize.trials", 1),
         seed=_int(o.get("seed", 0), "study.optimize.seed", 0),
         population=_int(o.get("population", DEFAULT_POPULATION), "study.optimize.population", 2),
-        sampler=_sampler_name(o.get("sampler", SAMPLERS[0])), canonical={})
+        sampler=_sampler_name(o.get("sampler", DEFAULT_SAMPLER)), canonical={})
     canonical = {**study.canonical, "optimize": {
         "parameters": [[p.key, p.low, p.high, p.log, p.step, list(p.choices) if p.categorical else None]
                        for p in params],
         "objectives": list(objectives), "required_life_h": life, "population": spec.population,
-        **({"sampler": spec.sampler} if spec.sampler != SAMPLERS[0] else {})}}
+        # the sampler only when not nsga2 (the first default): directories of before keep their hash
+        **({"sampler": spec.sampler} if spec.sampler != "nsga2" else {})}}
     return OptimizeSpec(**{**spec.__dict__, "canonical": canonical})
 
 

@@ -289,6 +289,12 @@ def _robot_load_cases(robot_path: Path | None, overrides: dict) -> tuple[LoadCas
     return parse_load_cases(part["load_cases"], "load_cases", base_dir=Path(p).parent)
 
 
+def check_unique_keys(keys, where: str) -> None:
+    """UserError naming the first dotted key given twice in a parameter list."""
+    if len(set(keys)) != len(keys):
+        raise UserError(f"{where}: parameter {next(k for k in keys if keys.count(k) > 1)!r} repeated")
+
+
 def parse_study(data, source: Path | None = None) -> StudySpec:
     """A StudySpec from the parsed YAML document (top-level mapping ``study:``)."""
     if not isinstance(data, Mapping) or "study" not in data or len(data) != 1:
@@ -308,8 +314,7 @@ def parse_study(data, source: Path | None = None) -> StudySpec:
         raise UserError("study.parameters: empty grid (give at least one parameter with values)")
     axes = tuple(_axis(a, i) for i, a in enumerate(raw_axes))
     keys = [a.key for a in axes]
-    if len(set(keys)) != len(keys):
-        raise UserError(f"study.parameters: parameter {next(k for k in keys if keys.count(k) > 1)!r} repeated")
+    check_unique_keys(keys, "study.parameters")
     reference = {str(k): _value(v, f"study.reference.{k}")
                  for k, v in _mapping(s.get("reference"), "study.reference").items()}
     raw_constraints = s.get("constraints") or []
