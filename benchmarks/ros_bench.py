@@ -17,7 +17,7 @@ Prints, in one run:
      line to the process's exit, /proc and the child's rusage) (--only markers runs just this part).
 
 Usage: .venv/bin/python benchmarks/ros_bench.py [--cycles N] [--tile N] [--timeout S] [--repeat N]
-       [--only markers]
+       [--only markers] [--marker-rate HZ]
 """
 
 import argparse
@@ -406,24 +406,25 @@ def bench_markers(args, base, work) -> None:
     print(f"  in sim_node's process (CPU s, median of 5): simulate {sim_s:.3f} s + encode {off_s:.3f} s; markers add "
           f"{on_s - off_s:.3f} s = {(on_s - off_s) / (sim_s + off_s) * 100:.1f} % of simulate + encode "
           f"(before DDS publishing)")
-    runs = {30.0: [], 0.0: []}
+    on_hz = args.marker_rate
+    runs = {on_hz: [], 0.0: []}
     for k in range(args.repeat):
         # pairs in ABBA order (on, off, off, on, ...): a load drifting across a pair cancels in its ratio
-        order = (30.0, 0.0) if k % 2 == 0 else (0.0, 30.0)
+        order = (on_hz, 0.0) if k % 2 == 0 else (0.0, on_hz)
         for rate_hz in order:
             r = marker_chain_run(env_for(base + 1), work, args.cycles, rate_hz)
             runs[rate_hz].append(r)
             c = r["cpu_per_sim_s"]
-            print(f"  markers {'on (30 Hz)' if rate_hz else 'off':10s} run {k + 1}/{args.repeat}: "
+            print(f"  markers {f'on ({on_hz:g} Hz)' if rate_hz else 'off':10s} run {k + 1}/{args.repeat}: "
                   f"{r['rate']:,.0f} samples/s; CPU s per sim s: sim_node {c['sim_node']:.3f}, recorder "
                   f"{c['recorder_node']:.3f}, fatigue {c['fatigue_node']:.3f}", flush=True)
-    on, off = runs[30.0], runs[0.0]
+    on, off = runs[on_hz], runs[0.0]
 
     def med(values):
         return float(np.median(values))
 
     rate_ratio = [a["rate"] / b["rate"] for a, b in zip(on, off, strict=True)]
-    print(f"sim chain with markers at 30 Hz against without, {args.repeat} interleaved pairs (median of the "
+    print(f"sim chain with markers at {on_hz:g} Hz against without, {args.repeat} interleaved pairs (median of the "
           f"per-pair ratios, [min, max]):")
     print(f"  throughput: x{med(rate_ratio):.3f} [{min(rate_ratio):.3f}, {max(rate_ratio):.3f}] "
           f"({(med(rate_ratio) - 1) * 100:+.1f} %; budget -5 %); medians {med([r['rate'] for r in on]):,.0f} "
@@ -445,6 +446,8 @@ def main():
     ap.add_argument("--timeout", type=float, default=300.0, help="give up on a chain after, s")
     ap.add_argument("--repeat", type=int, default=3, help="sim chain runs (the machine is noisy: median)")
     ap.add_argument("--only", choices=("markers",), help="run only this part")
+    ap.add_argument("--marker-rate", type=float, default=30.0, metavar="HZ",
+                    help="marker_rate_hz of the runs with markers (default 30, sim_node's default)")
     args = ap.parse_args()
     Probe.timeout_s = args.timeout
     base = 1 + os.getpid() % 90
