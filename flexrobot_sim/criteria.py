@@ -23,6 +23,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from flexrobot_common.errors import UserError
 
@@ -176,7 +177,16 @@ def dwell_windows(segment_start_s, segment_times_s, dwell_s, t_cycle_s: float,
 
 
 def _diameter(points: np.ndarray, chunk: int = 512) -> float:
-    """Largest distance between two of the points (k, 3), in row chunks (O(k^2) work, O(chunk k) memory)."""
+    """Largest distance between two of the points (k, 3). The farthest pair are vertices of the
+    points' convex hull (Qhull, scipy.spatial.ConvexHull), so only those are compared, pair by pair
+    in row chunks (O(h^2) work for h hull vertices, O(chunk h) memory); a flat or degenerate cloud,
+    where Qhull finds no 3-D hull, compares every point."""
+    points = np.asarray(points, dtype=float)
+    if points.shape[0] > 16:
+        try:
+            points = points[ConvexHull(points).vertices]
+        except QhullError:
+            pass
     best = 0.0
     for i in range(0, points.shape[0], chunk):
         d = points[i:i + chunk, None, :] - points[None, :, :]

@@ -116,6 +116,25 @@ def test_damped_mode_settles_at_the_analytic_time_within_one_sample(t_stop):
     assert not settled[0] and ts[0] == pytest.approx(0.2)
 
 
+@pytest.mark.parametrize("cloud", ["ringing", "random", "collinear", "coplanar", "duplicates", "few"])
+def test_diameter_on_the_hull_is_the_largest_pairwise_distance(cloud):
+    """J_residual's diameter compares only the convex hull's vertices; it must equal the largest
+    distance over all pairs (scipy's pdist), also for the flat clouds Qhull cannot hull."""
+    from scipy.spatial.distance import pdist
+
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 0.5, 800)[:, None]
+    pts = {
+        "ringing": 0.02 + 1e-3 * np.exp(-3 * t) * np.hstack([np.sin(60 * t), np.cos(45 * t), np.sin(30 * t)]),
+        "random": rng.normal(size=(600, 3)),
+        "collinear": t * np.array([1.0, -2.0, 0.5]),
+        "coplanar": np.column_stack([rng.random((300, 2)), np.full(300, 0.3)]),
+        "duplicates": np.repeat(rng.random((10, 3)), 40, axis=0),
+        "few": rng.random((5, 3)),
+    }[cloud]
+    assert C._diameter(pts) == pytest.approx(pdist(pts).max(), rel=1e-14, abs=0.0)
+
+
 def test_rms_and_maximum_of_a_known_error():
     """|e| = a |sin(2 pi f t)| over whole periods: RMS a / sqrt(2), maximum a."""
     t = np.arange(0, 2000) / 1000.0
