@@ -37,11 +37,9 @@ class CaseError(Exception):
 
 def error_status(exc: BaseException) -> str:
     """'error: <Type>: <message>' on one line (the results.csv status of a failed configuration)."""
-    if isinstance(exc, CaseError):
-        name = "UserError" if isinstance(exc.exc, UserError) else type(exc.exc).__name__
-        return f"error: {name}: {' '.join(str(exc).split())}"
+    cause = exc.exc if isinstance(exc, CaseError) else exc      # a case's error is named by its own type
     msg = " ".join(str(exc).split()) or "(no message)"
-    name = "UserError" if isinstance(exc, UserError) else type(exc).__name__
+    name = "UserError" if isinstance(cause, UserError) else type(cause).__name__
     return f"error: {name}: {msg}"
 
 
