@@ -115,7 +115,9 @@ class Probe:
         msg = cdr.decode_trajectory(data)
         t_task = [v for n, v in zip(msg.joint_names, msg.positions[0], strict=True) if n.endswith(".t_task_s")]
         self.seen = (self.seen[0] + 1, t_task[0] if t_task else None)
-        if self.want_t is not None and self.done_at is None and t_task and t_task[0] >= self.want_t - 1e-9:
+        # done when the result covers the last sample (its header stamp: the periodic estimate's
+        # t_task_s is the cycle's length, not the sim time reached)
+        if self.want_t is not None and self.done_at is None and msg.stamp_ns * 1e-9 >= self.want_t - 1e-9:
             self.done_at = time.time()
 
     def wait(self, procs, started, timeout=600.0):
@@ -209,7 +211,7 @@ def bench_chain(source, env, work, *, n_samples, t_last_s, extra):
         stop_all([src, rec, fat])
         probe.close()
     lost = loss_report(out)
-    analysed = int(re.search(r"final \((\d+) samples", fat.log_path.read_text()).group(1))
+    analysed = int(re.search(r"final \(.*?(\d+) samples analysed", fat.log_path.read_text()).group(1))
     cpu_us = {p.log_path.stem: u / n_samples * 1e6 for p, u in zip((src, rec, fat), used, strict=True)}
     return n_samples / (done - t0), lost + (n_samples - analysed), cpu_us
 
@@ -396,6 +398,75 @@ def bench_marker_share(cycles: int, repeat: int = 5) -> tuple[float, float, floa
     return tuple(float(np.median(runs[k])) for k in ("sim", "off", "on"))
 
 
+def run_marker_frames(cycles: int) -> tuple[list[bytes], float]:
+    """The CDR bytes of every display frame sim_node sends for `cycles` task cycles of the default
+    robot at the default settings, and the simulated seconds they cover."""
+    from flexrobot_sim.markers import MarkerSettings, MarkerStream
+    from flexrobot_sim.robot import load_robot
+    from flexrobot_sim.simulate import stream
+
+    frames, sim_s = None, 0.0
+    data = []
+    for c in stream(load_robot(), chunk_s=CHUNK_S, cycles=cycles):
+        frames = frames or MarkerStream.for_run(c.robot_yaml, MarkerSettings())
+        t_ns = np.rint(np.asarray(c.t_s) * 1e9).astype(np.int64)
+        data += [b for _, b in frames.frames(t_ns, c.q_A_rad, c.q_e, c.ee_desired_m, c.ee_actual_m)]
+        sim_s = float(c.t_s[-1])
+    return data, sim_s
+
+
+def wait_idle(proc, quiet_s: float = 1.0, timeout_s: float = 120.0) -> float:
+    """Poll the process's CPU seconds until they grow by at most two clock ticks in quiet_s (its
+    queue is drained: an idle executor still wakes now and then); returns them."""
+    deadline = time.monotonic() + timeout_s
+    history = [(time.monotonic(), cpu_s(proc))]
+    while time.monotonic() < deadline:
+        time.sleep(0.1)
+        history.append((time.monotonic(), cpu_s(proc)))
+        old = [c for t, c in history if t <= history[-1][0] - quiet_s]
+        if old and history[-1][1] - old[-1] <= 2.0 / os.sysconf("SC_CLK_TCK"):
+            return history[-1][1]
+    raise RuntimeError(f"{proc.log_path.stem} did not become idle")
+
+
+def marker_transport_s(env, work, frames: list[bytes]) -> tuple[float, float]:
+    """CPU s per display frame (a) publishing it from an rclpy node on sim_node's QoS, until every
+    frame is acknowledged (process CPU, all threads: the DDS writer's included), and (b) receiving
+    and writing it in a real recorder_node (its /proc CPU over the same window, until it is idle
+    again, less its idle rate)."""
+    import rclpy
+    from visualization_msgs.msg import MarkerArray
+
+    rec = start("recorder_node", {"output": str(work / "marker_transport.mcap")}, env, work)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("bench_marker_publisher", context=ctx)
+    try:
+        pub = node.create_publisher(MarkerArray, topics.ARM_MARKERS, stream_qos())
+        deadline = time.monotonic() + 60
+        while pub.get_subscription_count() < 1:
+            if time.monotonic() > deadline or rec.poll() is not None:
+                raise RuntimeError(f"the recorder did not subscribe: {rec.log_path.read_text()[-2000:]}")
+            time.sleep(0.05)
+        idle0 = wait_idle(rec)
+        t_idle = time.monotonic()
+        time.sleep(1.0)
+        idle_rate = (cpu_s(rec) - idle0) / (time.monotonic() - t_idle)
+        rec0, t0, p0 = cpu_s(rec), time.monotonic(), time.process_time()
+        for data in frames:
+            pub.publish(data)
+        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=120))
+        publish_s = time.process_time() - p0
+        rec1 = wait_idle(rec)
+        receive_s = rec1 - rec0 - idle_rate * (time.monotonic() - t0)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        stop_all([rec])
+    return publish_s / len(frames), receive_s / len(frames)
+
+
 def bench_markers(args, base, work) -> None:
     """Section 5: the markers' cost per frame, and the sim chain with and without them."""
     per_frame, cl = bench_marker_frames(), centre_line_s()
@@ -437,6 +508,26 @@ def bench_markers(args, base, work) -> None:
     total = [sum(a["cpu_per_sim_s"].values()) / sum(b["cpu_per_sim_s"].values()) for a, b in zip(on, off, strict=True)]
     print(f"  the three processes together, CPU s per sim s: x{med(total):.3f} [{min(total):.3f}, {max(total):.3f}] "
           f"({(med(total) - 1) * 100:+.1f} %)")
+    # The account: the chain keeps both cores busy (its throughput is set by its total CPU per sim
+    # s), so the markers' cost is the CPU they add in each process, measured part by part with
+    # repetition, against the chain's CPU without them: a few % that the whole-chain runs above,
+    # spread by the machine's load, cannot resolve.
+    frames, frames_sim_s = run_marker_frames(args.cycles)
+    # three times the run's frames: the recorder's CPU is read in clock ticks (10 ms), ~3 us per frame so
+    publish_s, receive_s = marker_transport_s(env_for(base + 1), work, frames * 3)
+    per_sim_s = len(frames) / frames_sim_s * on_hz / 30.0      # frames per sim s at the rate measured above
+    build = (on_s - off_s) / frames_sim_s * on_hz / 30.0
+    parts = {"geometry + CDR in sim_node": build, "publishing": publish_s * per_sim_s,
+             "the recorder's receiving + writing": receive_s * per_sim_s}
+    chain = med([sum(r["cpu_per_sim_s"].values()) for r in off])
+    share = sum(parts.values()) / chain
+    print(f"the markers' CPU account at {on_hz:g} Hz ({len(frames) / frames_sim_s * on_hz / 30.0:.0f} frames per sim s, "
+          f"{np.mean([len(f) for f in frames]) / 1e3:.1f} kB each): "
+          + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in parts.items())
+          + f" per sim s; per frame: publishing {publish_s * 1e6:.0f} us, recorder {receive_s * 1e6:.0f} us")
+    print(f"  = {sum(parts.values()) * 1e3:.2f} ms per sim s against the chain's {chain * 1e3:.1f} ms without markers "
+          f"(median of the runs above): {share * 100:.1f} % more CPU, throughput x{1 / (1 + share):.3f} on the "
+          f"saturated cores (budget -5 %)")
 
 
 def main():

@@ -36,7 +36,6 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    Message,
     MessageIndex,
     Metadata,
     MetadataIndex,
@@ -191,6 +190,9 @@ SIM_PUBLISHER_QOS = {
 
 # --- the MCAP file ------------------------------------------------------------------------------
 
+# A Message record: opcode, record length, then channel id, sequence, log time, publish time, data
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = 2 + 4 + 8 + 8
 ZSTD_LEVEL = 1      # what rosbag2's MCAP plugin writes: mcap C++ CompressionLevel::Default = zstd 1
 COMPRESSIONS = ("zstd", "lz4", "none")
 
@@ -261,8 +263,11 @@ class McapFile:
             index = self._chunk_indexes[channel_id] = MessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, self._chunk.count))
         self._chunk_messages += 1
-        Message(channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time,
-                sequence=0).write(self._chunk)
+        # the Message record (mcap.records.Message.write's bytes) in one pack: the recorder writes
+        # every message it receives, and the record's field-by-field writes cost ~10 us each time
+        self._chunk.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, 0, log_time,
+                                             publish_time))
+        self._chunk.write(data)
         if self._chunk.count > self._chunk_size:
             self._finish_chunk()
 

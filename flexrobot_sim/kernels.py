@@ -24,9 +24,10 @@ from collections.abc import Callable
 import numpy as np
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
-# on this 2-core machine with little else running, after the issue-17 cuts (direct 97.6 s, recursive
-# 66.6 s, model functions 28.4 s, fatigue 15.7 s; README, Performance), rounded up.
-_COLD_S = {"direct dynamics": 100.0, "recursive dynamics": 70.0, "prescribed joints": 1.0,
+# on this 2-core machine with little else running, after the issue-17 cuts (direct 97.6 s, then
+# 47-57 s with _acc_point a call; recursive 66.6 s, model functions 28.4 s, fatigue 15.7 s;
+# README, Performance), rounded up.
+_COLD_S = {"direct dynamics": 60.0, "recursive dynamics": 70.0, "prescribed joints": 1.0,
            "model functions": 30.0, "fatigue kernels": 16.0}
 
 
@@ -216,9 +217,11 @@ def _run_groups(numbers: list[int], out) -> None:
               file=out, flush=True)
 
 
-# The two halves of a parallel warm-up (group numbers): the direct group compiles the kernels every
-# simulation shares, the other half everything else, so two cores split the work about evenly.
-_HALVES = ([1], [2, 5, 4])
+# The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
+# simulation shares) with the fatigue kernels, the recursive stepper with the model's other entry
+# points, so two cores split the work about evenly (77-94 s against 86-107 s for [1] | [2, 5, 4],
+# cold, run in turn, 2026-12-18).
+_HALVES = ([1, 5], [2, 4])
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:

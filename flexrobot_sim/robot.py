@@ -526,6 +526,11 @@ def parse_override(text: str) -> tuple[str, object]:
     return key, value
 
 
+def key_under(key: str, *roots: str) -> bool:
+    """Whether the dotted key is one of `roots` or a key below one ('trajectory.v_max' is under 'trajectory')."""
+    return any(key == root or key.startswith(root + ".") for root in roots)
+
+
 def apply_override(spec: dict, key: str, value) -> None:
     """Set the dotted key (list segments 1-based) in spec, in place; UserError naming the key."""
     parts = key.split(".")

@@ -22,8 +22,9 @@ write into preallocated arrays (no temporaries; the series functions allocate th
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
 array per call and dominated these kernels.  The once-per-sample kernels (_body_motion, the end
-effector, rigid gravity torques) are plain calls instead: numba-IR inlining multiplies the cold
-compile time of every caller, and per sample the call costs nothing measurable (issue 17).
+effector, rigid gravity torques) and the link point of a slice (_link_point, _acc_point) are
+plain calls instead: numba-IR inlining multiplies the cold compile time of every caller, and
+the call costs a few per cent of those kernels at most (issue 17).
 Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
 ModelData's 36 arrays, to compile), and copies are element loops (_copy_vec, _copy_mat): numba
 lowers every slice assignment as a broadcasting loop nest of its own.
@@ -659,7 +660,9 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-@njit(cache=True, inline="always")     # inlined (twice, _body_motion): as a call root_loads_series ran slower
+# a call, not numba-IR inlined into _body_motion's two sites: ~10 s less cold compile for +2 ms
+# (+15 %) in a 1 kHz run's root_loads_series (3172 samples, 2 links), ~1.5 % of its simulate
+@internal
 def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
     """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
     angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""

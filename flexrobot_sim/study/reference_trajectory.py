@@ -23,7 +23,7 @@ from flexrobot_common.output_file import atomic_output
 from flexrobot_common.paths import config_file
 from flexrobot_common.yaml_file import read_yaml
 from flexrobot_sim.load_case import FILE, TIME_OPTIMAL, LoadCase, case_overrides, trajectory_kind
-from flexrobot_sim.robot import DEFAULT_ROBOT, apply_override, load_robot
+from flexrobot_sim.robot import DEFAULT_ROBOT, apply_override, key_under, load_robot
 from flexrobot_sim.trajectory_file import sample_cycle, write_trajectory_csv
 
 TRAJECTORY_FILE = "trajectory.csv"
@@ -34,7 +34,7 @@ def reference_trajectory(spec, out_dir, *, resume: bool) -> dict:
     (or, resumed, reusing) DIR/trajectory.csv."""
     if len(spec.load_cases) == 1:
         return _case_overrides(spec, spec.load_cases[0], Path(out_dir) / TRAJECTORY_FILE, resume=resume)
-    if any(k == "trajectory" or k.startswith("trajectory.") for k in spec.keys):
+    if any(key_under(k, "trajectory") for k in spec.keys):
         return {}
     if _reference_kind(spec) != TIME_OPTIMAL:
         return {}
@@ -83,7 +83,7 @@ def _reference_kind(spec) -> str | None:
         return None
     raw = {"trajectory": copy.deepcopy(raw.get("trajectory"))}
     for key, value in spec.reference_overrides().items():
-        if key == "trajectory" or key.startswith("trajectory."):
+        if key_under(key, "trajectory"):
             apply_override(raw, key, value)
     traj = raw["trajectory"]
     return trajectory_kind(traj) if isinstance(traj, dict) else None

@@ -236,11 +236,16 @@ def csv_value(v) -> str:
     return str(v)
 
 
-def case_columns(spec: StudySpec) -> list[str]:
-    """The per-case columns `<column>@<case>` ([] for a single-case study)."""
+def _case_fields(spec: StudySpec) -> list[tuple[str, str]]:
+    """(case name, CASE_COLUMNS column) of every per-case column, in column order ([] for a single-case study)."""
     if not spec.multi_case:
         return []
-    return [f"{col}@{case.name}" for case in spec.load_cases for col in CASE_COLUMNS]
+    return [(case.name, col) for case in spec.load_cases for col in CASE_COLUMNS]
+
+
+def case_columns(spec: StudySpec) -> list[str]:
+    """The per-case columns `<column>@<case>` ([] for a single-case study)."""
+    return [f"{col}@{name}" for name, col in _case_fields(spec)]
 
 
 def columns(spec: StudySpec) -> list[str]:
@@ -257,8 +262,7 @@ def to_csv(result: StudyResult) -> str:
                     csv_value(r.J_m_percent), csv_value(r.J_osc_m), int(r.pareto), csv_value(r.lifetime_h),
                     int(r.chosen), r.status, csv_value(r.t_task_s), csv_value(r.critical_point), csv_value(r.utilisation),
                     csv_value(r.note), *(csv_value(getattr(r, col)) for col in CRITERIA_COLUMNS),
-                    *(csv_value(r.cases.get(case.name, {}).get(col)) for case in result.spec.load_cases
-                      for col in CASE_COLUMNS if result.spec.multi_case)])
+                    *(csv_value(r.cases.get(name, {}).get(col)) for name, col in _case_fields(result.spec))])
     return buf.getvalue()
 
 

@@ -27,7 +27,7 @@ from flexrobot_common.paths import config_file
 from flexrobot_common.yaml_file import read_yaml
 from flexrobot_sim import criteria as _criteria
 from flexrobot_sim.load_case import LoadCase, parse_load_cases
-from flexrobot_sim.robot import DEFAULT_ROBOT, apply_override
+from flexrobot_sim.robot import DEFAULT_ROBOT, apply_override, key_under
 from flexrobot_sim.study.expr import Expression, parse_expression
 
 DEFAULT_STUDY = "study.yaml"
@@ -270,7 +270,7 @@ def _axis(raw, i: int) -> Axis:
 
 def is_load_case_key(key: str) -> bool:
     """A dotted key that sets (part of) the load case: trajectory... or load_cases..."""
-    return any(key == k or key.startswith(k + ".") for k in ("trajectory", "load_cases"))
+    return key_under(key, "trajectory", "load_cases")
 
 
 def _robot_load_cases(robot_path: Path | None, overrides: dict) -> tuple[LoadCase, ...]:
@@ -282,7 +282,7 @@ def _robot_load_cases(robot_path: Path | None, overrides: dict) -> tuple[LoadCas
         return ()
     part = {"load_cases": copy.deepcopy(raw["load_cases"])}
     for key, value in overrides.items():
-        if key == "load_cases" or key.startswith("load_cases."):
+        if key_under(key, "load_cases"):
             apply_override(part, key, plain(value))
     if part["load_cases"] is None:
         return ()
