@@ -512,16 +512,21 @@ def bench_markers(args, base, work) -> None:
     # s), so the markers' cost is the CPU they add in each process, measured part by part with
     # repetition, against the chain's CPU without them: a few % that the whole-chain runs above,
     # spread by the machine's load, cannot resolve.
+    from flexrobot_sim.markers import MarkerSettings
+
     frames, frames_sim_s = run_marker_frames(args.cycles)
-    # three times the run's frames: the recorder's CPU is read in clock ticks (10 ms), ~3 us per frame so
-    publish_s, receive_s = marker_transport_s(env_for(base + 1), work, frames * 3)
-    per_sim_s = len(frames) / frames_sim_s * on_hz / 30.0      # frames per sim s at the rate measured above
-    build = (on_s - off_s) / frames_sim_s * on_hz / 30.0
+    # the run's frames repeated to at least 3000: the recorder's CPU is read in clock ticks (10 ms),
+    # about 3 us per frame then, whatever --cycles
+    publish_s, receive_s = marker_transport_s(env_for(base + 1), work, frames * -(-3000 // len(frames)))
+    # the frames and the in-process share are made at the default rate: scaled to the rate of the runs above
+    scale = on_hz / MarkerSettings().rate_hz
+    per_sim_s = len(frames) / frames_sim_s * scale
+    build = (on_s - off_s) / frames_sim_s * scale
     parts = {"geometry + CDR in sim_node": build, "publishing": publish_s * per_sim_s,
              "the recorder's receiving + writing": receive_s * per_sim_s}
     chain = med([sum(r["cpu_per_sim_s"].values()) for r in off])
     share = sum(parts.values()) / chain
-    print(f"the markers' CPU account at {on_hz:g} Hz ({len(frames) / frames_sim_s * on_hz / 30.0:.0f} frames per sim s, "
+    print(f"the markers' CPU account at {on_hz:g} Hz ({per_sim_s:.0f} frames per sim s, "
           f"{np.mean([len(f) for f in frames]) / 1e3:.1f} kB each): "
           + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in parts.items())
           + f" per sim s; per frame: publishing {publish_s * 1e6:.0f} us, recorder {receive_s * 1e6:.0f} us")
