@@ -36,11 +36,17 @@ def _loop(q, dq, tau, D, recursive, n):
     timed); one top-level function, not a closure per path: numba caches closures under a
     per-process key, so those would compile again in every run."""
     s = 0.0
-    for _ in range(n):
+    nj = D.nj
+    zeros = np.zeros(nj)
+    free = np.zeros(nj, np.bool_)
+    y_p = np.zeros(D.n)
+    for _ in range(n):      # the bodies of the two Python-level accelerations(), compiled here
         if recursive:
-            s += sd.accelerations(q, dq, tau, D)[0]
+            Q = sd.generalized_forces(q, dq, tau, D)
+            s += sd.subsystem_solve(q, dq, D, Q, D.rotor.copy(), zeros, zeros, 0.0, 0.0, free, y_p)[0]
         else:
-            s += direct.accelerations(q, dq, tau, D)[0]
+            M, rhs = direct.mass_and_rhs(q, dq, tau, D)
+            s += np.linalg.solve(M, rhs)[0]
     return s
 
 

@@ -24,11 +24,10 @@ from collections.abc import Callable
 import numpy as np
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
-# on this 2-core machine with little else running, after the issue-17 cuts (direct 97.6 s, then
-# 47-57 s with _acc_point a call; recursive 66.6 s, model functions 28.4 s, fatigue 15.7 s;
-# README, Performance), rounded up.
-_COLD_S = {"direct dynamics": 60.0, "recursive dynamics": 70.0, "prescribed joints": 1.0,
-           "model functions": 30.0, "fatigue kernels": 16.0}
+# on this 2-core machine with little else running, after the issue-17 cuts (2026-12-18: direct
+# 46.4 s, recursive 30.0 s, model functions 8.0 s, fatigue 9.0 s; README, Performance), rounded up.
+_COLD_S = {"direct dynamics": 50.0, "recursive dynamics": 35.0, "prescribed joints": 1.0,
+           "model functions": 10.0, "fatigue kernels": 10.0}
 
 
 def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -> dict:
@@ -97,10 +96,9 @@ def _model_functions() -> None:
     gravity_torques(q[:D.nj].copy(), D)
     subsystem_dynamics.accelerations(q, dq, tau, D)
     stress.axial_extension(m, q, dq, dq, 0)
-    from .dynamics.kinematics import body_accelerations, rigid_gravity_torques
+    from .dynamics.kinematics import body_accelerations
 
     body_accelerations(q, dq, dq, D)
-    rigid_gravity_torques(q[:D.nj].copy(), D)
 
 
 def _fatigue() -> None:
@@ -218,10 +216,10 @@ def _run_groups(numbers: list[int], out) -> None:
 
 
 # The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
-# simulation shares) with the fatigue kernels, the recursive stepper with the model's other entry
-# points, so two cores split the work about evenly (77-94 s against 86-107 s for [1] | [2, 5, 4],
-# cold, run in turn, 2026-12-18).
-_HALVES = ([1, 5], [2, 4])
+# simulation shares) against the recursive stepper, the fatigue kernels and the model's other entry
+# points (Python over the direct group's kernels, which the first half has cached by then): 46.4 s
+# against 30.0 + 9.0 + 8.0 s in one process, cold, 2026-12-18.
+_HALVES = ([1], [2, 5, 4])
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:

@@ -113,12 +113,13 @@ def test_acceleration_pass_matches_the_jacobians():
 def test_rigid_gravity_feedforward_is_the_models_static_torque():
     """control's gravity compensation (rigid chain, link masses at mid-length) equals the joint rows
     of the full model's bias at rest with q_e = 0 (Gauss slices)."""
-    from flexrobot_sim.dynamics.kinematics import rigid_gravity_torques
     from flexrobot_sim.dynamics.model import gravity_torques
 
-    D = build_model(free_robot(gravity=(0.0, 0.0, -9.81))).data
+    model = build_model(free_robot(gravity=(0.0, 0.0, -9.81)))
+    D = model.data
     for pose in ([0.0, 0.0, 0.0], [0.4, 0.7, -1.3], [-1.0, -0.3, 2.0]):
         pose = np.array(pose)
-        ref = gravity_torques(pose, D)
-        assert np.allclose(rigid_gravity_torques(pose, D), ref, rtol=1e-12, atol=1e-9)
+        _, h = mechanical_mass_and_bias(model.rigid_state(pose), np.zeros(D.n), D)
+        ref = h[:D.nj]                  # the projection equation's joint rows at rest, q_e = 0
+        assert np.allclose(gravity_torques(pose, D), ref, rtol=1e-12, atol=1e-9)
         assert np.abs(ref).max() > 1.0

@@ -197,7 +197,7 @@ def genalpha_loop(newton, W, D, x0, ref, gains, settings):
     return RunResult(Q, V, ACC, TAU, q, v, a, acc, OK, nsteps, 0)
 
 
-@internal
+@njit(cache=True, inline="always")     # into genalpha_run, its one caller: one LLVM module less (issue 17)
 def _direct_newton(it, q, v, tau, acc, D, W):
     """genalpha_loop's Newton correction for the direct form: M(q) acc = rhs(q, v, tau) on the
     free coordinates idx, with the iteration matrix M + gamma' Ct + beta' Kt LU factorised at

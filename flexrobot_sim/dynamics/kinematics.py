@@ -553,12 +553,10 @@ def _end_effector_into(q, D, S, out):
     out[2] = r2 + (A[2, 0] * e[0] + A[2, 1] * e[1] + A[2, 2] * e[2])
 
 
-@njit(cache=True)
 def end_effector(q, D):
-    """End-effector position (world) at q (positions only)."""
-    out = np.empty(3)
-    _end_effector_into(q, D, np.empty((4, 3, 3)), out)
-    return out
+    """End-effector position (world) at q (positions only): end_effector_series of one state (a
+    kernel of its own would cost its cold compile, issue 17)."""
+    return end_effector_series(np.ascontiguousarray(q, dtype=float)[None, :], D)[0]
 
 
 @njit(cache=True)
@@ -571,26 +569,19 @@ def end_effector_series(Q, D):
     return out
 
 
-@njit(cache=True)
-def rigid_gravity_torques(q_joint, D):
-    """Joint torques (nj,) holding the rigid, undeformed robot at q_joint against gravity:
-    tau_j = -u_j . sum_{b outboard of j} (r_b - p_j) x m_b g (straight links: mass at mid-length)."""
-    tau = np.empty(D.nj)
-    _rigid_gravity_torques_into(q_joint, D, rigid_gravity_workspace(D), tau)
-    return tau
-
-
-@njit(cache=True)
-def rigid_gravity_workspace(D):
+@internal
+def _rigid_gravity_workspace(D):
     """Scratch of _rigid_gravity_torques_into: joint positions, axes, body moments and masses, frames."""
     nj = D.nj
     return (np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj + 1, 3)), np.zeros(nj + 1), np.zeros((3, 3, 3)))
 
 
-# once per sample: a call, not numba-IR inlining (cold compile of each caller)
-@internal
+# inlined into its one caller, model.gravity_torques_series (one LLVM module less, issue 17)
+@njit(cache=True, inline="always")
 def _rigid_gravity_torques_into(q_joint, D, W, tau):
-    """rigid_gravity_torques written into tau, with the scratch W of rigid_gravity_workspace."""
+    """Joint torques tau (nj,) holding the rigid, undeformed robot at q_joint against gravity:
+    tau_j = -u_j . sum_{b outboard of j} (r_b - p_j) x m_b g (straight links: mass at mid-length),
+    with the scratch W of _rigid_gravity_workspace (model.gravity_torques_series calls it per pose)."""
     nj = D.nj
     # joint positions/axes and body COG moments, walking the rigid chain
     pj, uj, mr, mm, S = W
@@ -718,7 +709,7 @@ def _acc_offset(r, A, w, a, al, p, o_r, o_a):
 
 
 class BodyMotion(NamedTuple):
-    """body_accelerations' results and scratch, allocated once by body_motion_workspace(D) and
+    """body_accelerations' results and scratch, allocated once by _body_motion_workspace(D) and
     overwritten by every _body_motion call (a series of samples reuses one)."""
 
     m: np.ndarray             # (nb,) body masses
@@ -741,8 +732,8 @@ class BodyMotion(NamedTuple):
     frame_A: np.ndarray       # (2, 3, 3) their orientations
 
 
-@njit(cache=True)
-def body_motion_workspace(D):
+@internal
+def _body_motion_workspace(D):
     nb = _n_bodies(D)
     nl = D.l_L.size
     E = D.l_G.shape[3]
@@ -835,6 +826,6 @@ def body_accelerations(q, dq, ddq, D):
     angular velocity, linear and angular acceleration; plus link roots (first body, position,
     orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R.
     (_body_motion does it into a reusable workspace.)"""
-    W = body_motion_workspace(D)
+    W = _body_motion_workspace(D)
     _body_motion(q, dq, ddq, D, W)
     return W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r, W.root_A

@@ -14,8 +14,8 @@ equations of T = 1/2 dq^T M dq, so the model conserves T + V (V: gravity, K_el, 
 Geometric stiffening enters through the foreshortening term of the slice positions (link.py).
 
 Interface for alternative forward dynamics (e.g. the O(n) recursion): `mass_and_rhs(q, dq, tau, D)`
-returns (M, rhs) with M ddq = rhs, `accelerations(q, dq, tau, D)` returns ddq; both numba functions
-on the ModelData arrays built by `build_model(robot)`.
+returns (M, rhs) with M ddq = rhs (a numba kernel), `accelerations(q, dq, tau, D)` returns ddq (its
+LAPACK solve); both on the ModelData arrays built by `build_model(robot)`.
 """
 
 from __future__ import annotations
@@ -30,10 +30,10 @@ from .gearbox import gear_torque
 from .jit import internal
 from .kinematics import (
     _rigid_gravity_torques_into,
+    _rigid_gravity_workspace,
     chain,
     end_effector,
     end_effector_series,
-    rigid_gravity_workspace,
 )
 from .link import LinkTables, build_link_tables
 
@@ -236,7 +236,7 @@ def _cog_force(m, I, w, aT, aR, g):
     return f0, f1, f2, n0, n1, n2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")     # into mass_and_rhs, its one kernel caller: one LLVM module less
 def mechanical_mass_and_bias(q, dq, D):
     """M_zz (nz, nz) and h_z (nz,) (inertial bias minus gravity) of the mechanical coordinates z.
 
@@ -302,47 +302,39 @@ def mass_and_rhs(q, dq, tau_motor, D):
     return M, rhs
 
 
-@njit(cache=True)
+# The single-state functions below are Python over the kernels above (issue 17): each njit entry
+# point over mass_and_rhs re-optimises its whole linked call tree, ~2-6 s of cold compile apiece.
 def accelerations(q, dq, tau_motor, D):
+    """Forward dynamics ddq (n,) of M(q) ddq = rhs (mass_and_rhs), solved by LAPACK."""
     M, rhs = mass_and_rhs(q, dq, tau_motor, D)
     return np.linalg.solve(M, rhs)
 
 
-@njit(cache=True)
 def energy(q, dq, D):
-    """Kinetic and potential energy (gravity + strain + gear springs) at (q, dq)."""
+    """Kinetic and potential energy (gravity + strain + gear springs) at (q, dq), in J:
+    T = 1/2 dq^T M dq, V = -sum_b m_b g . r_b + 1/2 q_e^T K_el q_e + 1/2 sum_j c_j (q_M - q_A)_j^2."""
     nj = D.nj
     M, _ = mass_and_rhs(q, np.zeros(q.size), np.zeros(nj), D)
-    T = 0.5 * np.dot(np.ascontiguousarray(dq), M @ np.ascontiguousarray(dq))
+    T = 0.5 * float(dq @ M @ dq)
     c = chain(q, dq, D)
-    bm, br = c.m, c.r
-    V = 0.0
-    for b in range(bm.size):
-        V -= bm[b] * (D.g @ br[b])
-    qe = np.ascontiguousarray(q[2 * nj:])
-    V += 0.5 * np.dot(qe, D.K_el @ qe)
+    qe = q[2 * nj:]
     dqm = q[:nj] - q[nj:2 * nj]
-    V += 0.5 * np.sum(D.c * dqm * dqm)
+    V = -float(c.m @ (c.r @ D.g)) + 0.5 * float(qe @ D.K_el @ qe) + 0.5 * float(np.sum(D.c * dqm * dqm))
     return T, V
 
 
-@njit(cache=True)
 def gravity_torques(q_joint, D):
-    """Joint torques holding the rigid, undeformed robot at q_joint against gravity (nj,)."""
-    nj = D.nj
-    n = D.n
-    q = np.zeros(n)
-    q[:nj] = q_joint
-    q[nj:2 * nj] = q_joint
-    _, hz = mechanical_mass_and_bias(q, np.zeros(n), D)
-    return hz[:nj].copy()
+    """Joint torques (nj,) holding the rigid, undeformed robot at q_joint against gravity
+    (gravity_torques_series of one pose)."""
+    return gravity_torques_series(np.ascontiguousarray(q_joint, dtype=float)[None, :], D)[0]
 
 
 @njit(cache=True)
 def gravity_torques_series(Qj, D):
-    """Rigid gravity torques (n, nj) along Qj (n, nj) (kinematics.rigid_gravity_torques)."""
+    """Rigid gravity torques (n, nj) along Qj (n, nj): per pose tau_j = -u_j . sum_{b outboard of j}
+    (r_b - p_j) x m_b g (straight links: mass at mid-length; kinematics._rigid_gravity_torques_into)."""
     out = np.empty_like(Qj)
-    W = rigid_gravity_workspace(D)
+    W = _rigid_gravity_workspace(D)
     for i in range(Qj.shape[0]):
         _rigid_gravity_torques_into(Qj[i], D, W, out[i])
     return out

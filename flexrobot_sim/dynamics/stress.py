@@ -16,12 +16,14 @@ section's stress points then follow from section.stresses.
 import numpy as np
 from numba import njit
 
-from .kinematics import _body_motion, body_motion_workspace, chain
+from .kinematics import _body_motion, _body_motion_workspace, chain
 
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")
 
 
-@njit(cache=True)      # a call per sample: inlining it (and _body_motion) cost ~70 s of cold compile
+# inlined into its one caller (one LLVM module less to optimise, issue 17); _body_motion stays a call
+# (inlining both into root_loads_series cost ~70 s of cold compile)
+@njit(cache=True, inline="always")
 def _root_loads_one(q, v, acc, D, W, F, Mo, out):
     """Section loads (nl, 6) of one sample into out; W: a kinematics.BodyMotion workspace, F, Mo:
     (nl, 3) scratch for the world-frame resultants."""
@@ -73,7 +75,7 @@ def root_loads_series(Q, V, ACC, D):
     n = Q.shape[0]
     nl = D.l_L.size
     out = np.zeros((n, nl, 6))
-    W = body_motion_workspace(D)            # one workspace for the whole series
+    W = _body_motion_workspace(D)            # one workspace for the whole series
     F = np.zeros((nl, 3))
     Mo = np.zeros((nl, 3))
     for i in range(n):

@@ -267,7 +267,7 @@ def _generalized_forces_into(q, dq, tau_motor, D, Q):
 
 
 class RecursionWork(NamedTuple):
-    """subsystem_solve's arrays (module doc), allocated once by recursion_workspace(D) and reused by
+    """subsystem_solve's arrays (module doc), allocated once by _recursion_workspace(D) and reused by
     every solve of an integration run (nj subsystems, E: the largest number of Ritz coordinates)."""
 
     Mrr: np.ndarray           # (nj, 6, 6) rigid block at O_j
@@ -306,8 +306,8 @@ class RecursionWork(NamedTuple):
     PX: np.ndarray            # (6, 6) scratch of _shift_inertia_add
 
 
-@njit(cache=True)
-def recursion_workspace(D):
+@internal
+def _recursion_workspace(D):
     nj = D.nj
     E = D.l_G.shape[3]
     return RecursionWork(
@@ -332,7 +332,7 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     """
     y = np.zeros(D.n)
     _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, ce * D.D_el + ke * D.K_el, presc, y_p,
-                          recursion_workspace(D), y)
+                          _recursion_workspace(D), y)
     return y
 
 
@@ -627,9 +627,10 @@ def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
         y.fill(np.nan)
 
 
-@njit(cache=True)
 def accelerations(q, dq, tau_motor, D):
-    """Forward dynamics ddq (n,) of M(q) ddq = rhs(q, dq, tau) (model.py), by the O(n) recursion."""
+    """Forward dynamics ddq (n,) of M(q) ddq = rhs(q, dq, tau) (model.py), by the O(n) recursion:
+    subsystem_solve with no subsystem-local additions (Python over the two kernels: a kernel of its
+    own would re-optimise the whole recursion, ~4 s of cold compile, issue 17)."""
     nj = D.nj
     Q = generalized_forces(q, dq, tau_motor, D)
     zeros = np.zeros(nj)
@@ -638,7 +639,7 @@ def accelerations(q, dq, tau_motor, D):
 
 
 # ----------------------------------------------------------------------------- implicit integration
-@internal
+@njit(cache=True, inline="always")     # into genalpha_run, its one caller: one LLVM module less (issue 17)
 def _recursive_newton(it, q, v, tau, acc_new, D, W):
     """integrate.genalpha_loop's Newton correction by one `subsystem_solve` (genalpha_run doc)."""
     sMMx, sMA, sAA, mM, S_el, presc, bp, R, G, y = W
@@ -697,7 +698,7 @@ def genalpha_run(D, x0, ref, gains, tangent, settings):
         mM[j] = D.rotor[j] + sMMx[j]
     n = D.n
     S_el = gp * D.D_el + bp * D.K_el         # the Ritz part of gamma' C + beta' K, constant
-    W = (sMMx, sMA, sAA, mM, S_el, ref.prescribed, bp, recursion_workspace(D), np.zeros(n), np.zeros(n))
+    W = (sMMx, sMA, sAA, mM, S_el, ref.prescribed, bp, _recursion_workspace(D), np.zeros(n), np.zeros(n))
     return integrate.genalpha_loop(_recursive_newton, W, D, x0, ref, gains, settings)
 
 
