@@ -14,7 +14,7 @@ setup: $(STAMP)
 # Rebuilt only when the pins or the packaging change, so a second `make setup` takes seconds.
 $(STAMP): requirements.txt setup.py setup.cfg package.xml $(wildcard config/*.yaml)
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "flexrobot needs Python 3.11, found " + sys.version.split()[0])'
-	@echo "setting up $(VENV): a Python 3.11 venv, the pinned wheels, then every numba kernel (about 2 min on 2 cores)"
+	@echo "setting up $(VENV): a Python 3.11 venv, the pinned wheels, then every numba kernel (about 1.5 min on 2 cores)"
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@# uv fetches and installs the pinned wheels in parallel (about 26 s from an empty cache against pip's 100 s);
 	@# pip installs them when uv cannot be had or fails
