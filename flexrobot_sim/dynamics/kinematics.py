@@ -21,10 +21,11 @@ gear spring).  The arrays come from model.build_model (a ModelData named tuple).
 write into preallocated arrays (no temporaries; the series functions allocate their workspace once),
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
-array per call and dominated these kernels.  The once-per-sample kernels (_body_motion, the end
-effector, rigid gravity torques) and the link point of a slice (_link_point, _acc_point) are
-plain calls instead: numba-IR inlining multiplies the cold compile time of every caller, and
-the call costs a few per cent of those kernels at most (issue 17).
+array per call and dominated these kernels.  The once-per-sample walk (_chain_walk, shared by
+chain() with Jacobians and by the root loads with known accelerations), the end effector and the
+link point of a slice (_link_point, shared with the recursion's step 1) are plain calls instead:
+numba-IR inlining multiplies the cold compile time of every caller, and the call costs a few per
+cent of those kernels at most (issue 17).
 Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
 ModelData's 36 arrays, to compile), and copies are element loops (_copy_vec, _copy_mat): numba
 lowers every slice assignment as a broadcasting loop nest of its own.
@@ -231,27 +232,62 @@ def _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A
 
 
 @internal     # not inlined like the others: ~2 % of the recursion for ~30 s less cold compilation
-def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi, H,
-                o_r, o_A, o_w, o_JT, o_JR, o_aT, o_aR, S):
-    """Slice (or tip) of a link at station xi: pose, Jacobians and bias accelerations.
+def _link_point(r0, A0, w0, aT0, aR0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_aT, o_aR, S):
+    """Slice (or tip) of a link at station xi (eq. (1)): pose, angular velocity and acceleration.
 
-    qe, dqe: the link's elastic coordinates at columns col0 .. col0 + ne - 1 of z; outputs must not
-    alias the root-frame inputs.  S: scratch (3 + 3 + ne, max(ne, 3)).
-    """
-    ne = qe.size
+    qe, dqe: the link's elastic coordinates, ddqe their accelerations or an empty array.  With ddqe
+    (and the root frame's aT0, aR0 accelerations) o_aT, o_aR are the point's accelerations
+    J ddz + dJ/dt dz; without (aT0, aR0 biases) its bias accelerations dJ/dt dz alone.  Outputs must
+    not alias the root-frame inputs.  S: scratch (8, max(ne, 3)), left holding what
+    _link_jacobians needs: H qe (S[0]), the Cardan rate matrix T (S[4:7]), d = A0 rho (S[7])."""
     Hq = S[0]
     qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2 = _ritz_sums(qe, dqe, G, Phi, H, Hq)
+    # A0^T of the point's relative acceleration: (-(H q)^T ddq - dq^T H dq, G ddq); the slice turn's Phi ddq
+    ar0 = ar1 = ar2 = 0.0
+    ap0 = ap1 = ap2 = 0.0
+    for i in range(ddqe.size):
+        ar0 -= Hq[i] * ddqe[i]
+        ar1 += G[0, i] * ddqe[i]
+        ar2 += G[1, i] * ddqe[i]
+        ap0 += Phi[0, i] * ddqe[i]
+        ap1 += Phi[1, i] * ddqe[i]
+        ap2 += Phi[2, i] * ddqe[i]
+    ar0 -= dHd
     rho0 = xi - 0.5 * qHq
-    # d = A0 rho, A0 drho, A0 brho (brho = (-dq^T H dq, 0, 0))
+    # d = A0 rho, A0 drho
     d0 = A0[0, 0] * rho0 + A0[0, 1] * rho1 + A0[0, 2] * rho2
     d1 = A0[1, 0] * rho0 + A0[1, 1] * rho1 + A0[1, 2] * rho2
     d2 = A0[2, 0] * rho0 + A0[2, 1] * rho1 + A0[2, 2] * rho2
     v0 = A0[0, 0] * dr0 + A0[0, 1] * dr1 + A0[0, 2] * dr2
     v1 = A0[1, 0] * dr0 + A0[1, 1] * dr1 + A0[1, 2] * dr2
     v2 = A0[2, 0] * dr0 + A0[2, 1] * dr1 + A0[2, 2] * dr2
+    S[7, 0] = d0
+    S[7, 1] = d1
+    S[7, 2] = d2
     o_r[0] = r0[0] + d0
     o_r[1] = r0[1] + d1
     o_r[2] = r0[2] + d2
+    c0 = w0[1] * d2 - w0[2] * d1
+    c1 = w0[2] * d0 - w0[0] * d2
+    c2 = w0[0] * d1 - w0[1] * d0
+    o_aT[0] = (aT0[0] + aR0[1] * d2 - aR0[2] * d1 + w0[1] * c2 - w0[2] * c1 + 2.0 * (w0[1] * v2 - w0[2] * v1)
+               + A0[0, 0] * ar0 + A0[0, 1] * ar1 + A0[0, 2] * ar2)
+    o_aT[1] = (aT0[1] + aR0[2] * d0 - aR0[0] * d2 + w0[2] * c0 - w0[0] * c2 + 2.0 * (w0[2] * v0 - w0[0] * v2)
+               + A0[1, 0] * ar0 + A0[1, 1] * ar1 + A0[1, 2] * ar2)
+    o_aT[2] = (aT0[2] + aR0[0] * d1 - aR0[1] * d0 + w0[0] * c1 - w0[1] * c0 + 2.0 * (w0[0] * v1 - w0[1] * v0)
+               + A0[2, 0] * ar0 + A0[2, 1] * ar1 + A0[2, 2] * ar2)
+    # slice rotation (theta, -w', v') as Cardan x-y-z angles relative to the root frame
+    _slice_turn(A0, w0, aR0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A, o_w, o_aR)
+
+
+@njit(cache=True, inline="always")
+def _link_jacobians(A0, JT0, JR0, col0, ncol, ne, G, Phi, S, o_JT, o_JR):
+    """The Jacobians (3, nz) of the link point _link_point has just computed (its scratch S): the
+    first ncol columns from the root frame's JT0, JR0 (J_T + J_R x d, J_R), plus the link's own
+    columns col0 .. col0 + ne - 1, A0 (-H qe, G) and A0 T Phi."""
+    Hq = S[0]
+    T = S[4:7, :3]
+    d0, d1, d2 = S[7, 0], S[7, 1], S[7, 2]
     for c in range(ncol):
         j0, j1, j2 = JR0[0, c], JR0[1, c], JR0[2, c]
         o_JT[0, c] = JT0[0, c] + j1 * d2 - j2 * d1
@@ -267,20 +303,6 @@ def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi,
         o_JT[0, col0 + i] += A0[0, 0] * g0 + A0[0, 1] * g1 + A0[0, 2] * g2
         o_JT[1, col0 + i] += A0[1, 0] * g0 + A0[1, 1] * g1 + A0[1, 2] * g2
         o_JT[2, col0 + i] += A0[2, 0] * g0 + A0[2, 1] * g1 + A0[2, 2] * g2
-    c0 = w0[1] * d2 - w0[2] * d1
-    c1 = w0[2] * d0 - w0[0] * d2
-    c2 = w0[0] * d1 - w0[1] * d0
-    o_aT[0] = (aT0[0] + aR0[1] * d2 - aR0[2] * d1 + w0[1] * c2 - w0[2] * c1
-               + 2.0 * (w0[1] * v2 - w0[2] * v1) - A0[0, 0] * dHd)
-    o_aT[1] = (aT0[1] + aR0[2] * d0 - aR0[0] * d2 + w0[2] * c0 - w0[0] * c2
-               + 2.0 * (w0[2] * v0 - w0[0] * v2) - A0[1, 0] * dHd)
-    o_aT[2] = (aT0[2] + aR0[0] * d1 - aR0[1] * d0 + w0[0] * c1 - w0[1] * c0
-               + 2.0 * (w0[0] * v1 - w0[1] * v0) - A0[2, 0] * dHd)
-    # slice rotation (theta, -w', v') as Cardan x-y-z angles relative to the root frame
-    _slice_turn(A0, w0, aR0, ph0, ph1, ph2, dp0, dp1, dp2, 0.0, 0.0, 0.0, S, o_A, o_w, o_aR)
-    T = S[4:7, :3]
-    # JR of the link's own columns: A0 T Phi
-    for i in range(ne):
         t0 = T[0, 0] * Phi[0, i] + T[0, 1] * Phi[1, i] + T[0, 2] * Phi[2, i]
         t1 = T[1, 0] * Phi[0, i] + T[1, 1] * Phi[1, i] + T[1, 2] * Phi[2, i]
         t2 = T[2, 0] * Phi[0, i] + T[2, 1] * Phi[1, i] + T[2, 2] * Phi[2, i]
@@ -290,18 +312,18 @@ def _link_point(r0, A0, w0, JT0, JR0, aT0, aR0, qe, dqe, col0, ncol, xi, G, Phi,
 
 
 class ChainPass(NamedTuple):
-    """chain()'s result: per body b (housings, Gauss slices of every link, payload, in chain order)
-    and per link lk; z = (q_A, q_e) the mechanical coordinates (nz columns)."""
+    """The chain walk's result: per body b (housings, Gauss slices of every link, payload, in chain
+    order) and per link lk; z = (q_A, q_e) the mechanical coordinates (nz columns)."""
 
     m: np.ndarray             # (nb,) body mass [kg]
     I: np.ndarray             # (nb, 3, 3) world inertia about the COG [kg m^2]
-    L: np.ndarray             # (nb, 3, 3) factor with I = L L^T
+    L: np.ndarray             # (nb, 3, 3) factor with I = L L^T (with Jacobians only)
     r: np.ndarray             # (nb, 3) COG position [m]
     w: np.ndarray             # (nb, 3) angular velocity [rad/s]
-    JT: np.ndarray            # (nb, 3, nz) J_T = dr/dz
-    JR: np.ndarray            # (nb, 3, nz) J_R = d omega / d dz
-    aT: np.ndarray            # (nb, 3) bias acceleration dJ_T/dt dz [m/s^2]
-    aR: np.ndarray            # (nb, 3) bias angular acceleration dJ_R/dt dz [rad/s^2]
+    JT: np.ndarray            # (nb, 3, nz) J_T = dr/dz, or (nb, 3, 0): not computed
+    JR: np.ndarray            # (nb, 3, nz) J_R = d omega / d dz, or (nb, 3, 0)
+    aT: np.ndarray            # (nb, 3) COG acceleration J_T ddz + dJ_T/dt dz [m/s^2] (bias alone: ddz = 0)
+    aR: np.ndarray            # (nb, 3) angular acceleration J_R ddz + dJ_R/dt dz [rad/s^2]
     ncol_A: np.ndarray        # (nb,) the body depends on the columns 0 .. ncol_A-1 of z (q_A) ...
     ncol_E: np.ndarray        # (nb,) ... and nj .. nj + ncol_E - 1 (q_e) only
     first: np.ndarray         # (nl,) first body of each link
@@ -311,124 +333,146 @@ class ChainPass(NamedTuple):
     ee_A: np.ndarray          # (3, 3) the last tip frame (the end-effector frame)
 
 
+class WalkScratch(NamedTuple):
+    """The chain walk's scratch, allocated once with its ChainPass by _chain_workspace."""
+
+    S: np.ndarray             # (8, max(E, 3)) scratch of _link_point
+    qe: np.ndarray            # (E,) one link's q_e, dq_e, ddq_e
+    dqe: np.ndarray
+    ddqe: np.ndarray
+    tmp: np.ndarray           # (3, 3)
+    Rq: np.ndarray            # (3, 3) joint rotation
+    u: np.ndarray             # (3,) joint axis
+    frame: np.ndarray         # (2, 4, 3) current and next frame (the link tip): r, w, aT, aR
+    frame_A: np.ndarray       # (2, 3, 3) their orientations
+    frame_J: np.ndarray       # (2, 2, 3, nz or 0) their JT, JR
+
+
 @internal
 def _n_bodies(D):
     return D.nj + int(D.l_np.sum()) + 1
 
 
-@njit(cache=True)
-def chain(q, dq, D):
-    """Forward pass over the chain at state (q, dq) = ((q_M, q_A, q_e), ...).
-
-    Returns a ChainPass (m, I, L, r, w, JT, JR, aT, aR, ncol_A, ncol_E, first, root_r, root_A, ee_r, ee_A):
-    per body b: mass m[b], world inertia I[b] (about its COG) and a factor L[b] with I = L L^T,
-    COG position r[b], angular velocity
-    w[b], Jacobians JT[b], JR[b] (3, nz) and bias accelerations aT[b], aR[b]; the body depends on the
-    columns 0..ncolA[b]-1 (q_A) and nj..nj+ncolE[b]-1 (q_e) of z only.  Link roots: first body index,
-    root position and orientation.  ee_r, ee_A: end-effector point and the last tip frame.
-    """
-    nj = D.nj
-    nz = D.nz
+@njit(cache=True, inline="always")     # tiny, three callers; as a call it cost chain() ~3 %
+def _chain_workspace(D, jacobians):
+    """A ChainPass and a WalkScratch for _chain_walk; jacobians False: no J_T, J_R columns (and no L)."""
     nb = _n_bodies(D)
-    bm = np.zeros(nb)
-    bI = np.zeros((nb, 3, 3))
-    bL = np.zeros((nb, 3, 3))
-    br = np.zeros((nb, 3))
-    bw = np.zeros((nb, 3))
-    bJT = np.zeros((nb, 3, nz))
-    bJR = np.zeros((nb, 3, nz))
-    baT = np.zeros((nb, 3))
-    baR = np.zeros((nb, 3))
-    ncA = np.zeros(nb, np.int64)
-    ncE = np.zeros(nb, np.int64)
     nl = D.l_L.size
-    first = np.zeros(nl, np.int64)
-    root_r = np.zeros((nl, 3))
-    root_A = np.zeros((nl, 3, 3))
     E = D.l_G.shape[3]
-    S = np.zeros((7, max(E, 3)))
-    qe = np.zeros(E)
-    dqe = np.zeros(E)
-    tmp = np.zeros((3, 3))
-    Rq = np.zeros((3, 3))
-    # current frame (double-buffered for the tip update)
-    r = np.zeros(3)
-    A = np.eye(3)
-    w = np.zeros(3)
-    JT = np.zeros((3, nz))
-    JR = np.zeros((3, nz))
-    aT = np.zeros(3)
-    aR = np.zeros(3)
-    r2 = np.zeros(3)
-    A2 = np.zeros((3, 3))
-    w2 = np.zeros(3)
-    JT2 = np.zeros((3, nz))
-    JR2 = np.zeros((3, nz))
-    aT2 = np.zeros(3)
-    aR2 = np.zeros(3)
-    u = np.zeros(3)
+    nc = D.nz if jacobians else 0
+    P = ChainPass(np.zeros(nb), np.zeros((nb, 3, 3)), np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3)),
+                  np.zeros((nb, 3, nc)), np.zeros((nb, 3, nc)), np.zeros((nb, 3)), np.zeros((nb, 3)),
+                  np.zeros(nb, np.int64), np.zeros(nb, np.int64), np.zeros(nl, np.int64), np.zeros((nl, 3)),
+                  np.zeros((nl, 3, 3)), np.zeros(3), np.zeros((3, 3)))
+    K = WalkScratch(np.zeros((8, max(E, 3))), np.zeros(E), np.zeros(E), np.zeros(E), np.zeros((3, 3)),
+                    np.zeros((3, 3)), np.zeros(3), np.zeros((2, 4, 3)), np.zeros((2, 3, 3)),
+                    np.zeros((2, 2, 3, nc)))
+    return P, K
+
+
+# a call from chain(), the root loads and body_accelerations (numba-IR inlined into each it took
+# ~70 s to compile; inlined into chain() alone it saved ~3 % of chain()'s time for ~9 s of compile)
+@internal
+def _chain_walk(q, dq, ddq, D, P, K):
+    """The one forward pass along the chain (issue 15): joint offset -> fixed rotation -> axis
+    rotation q_A,j -> housing -> link root -> Gauss slices -> deformed tip (eq. (1)) -> ... ->
+    payload and end effector, every body's pose, angular velocity and acceleration into P (a
+    ChainPass) with the scratch K, no allocation.
+
+    ddq (n,): the accelerations, so P.aT, P.aR are those of the bodies; an empty array: their bias
+    accelerations (ddq = 0).  P.JT of nz columns: the Jacobians J_T, J_R (and L) as well (chain());
+    of none: accelerations only (the root loads)."""
+    nj = D.nj
+    bm, bI, bL, br, bw, bJT, bJR, baT, baR = P.m, P.I, P.L, P.r, P.w, P.JT, P.JR, P.aT, P.aR
+    ncA, ncE = P.ncol_A, P.ncol_E
+    S, tmp, Rq, u = K.S, K.tmp, K.Rq, K.u
+    nc = bJT.shape[2]
+    jac = nc > 0
+    with_ddq = ddq.size > 0
+    # the current frame (r, A, w, JT, JR, aT, aR) and the next (the link tip), swapped at every link
+    r, w, aT, aR = K.frame[0, 0], K.frame[0, 1], K.frame[0, 2], K.frame[0, 3]
+    r2, w2, aT2, aR2 = K.frame[1, 0], K.frame[1, 1], K.frame[1, 2], K.frame[1, 3]
+    A, A2 = K.frame_A[0], K.frame_A[1]
+    JT, JR, JT2, JR2 = K.frame_J[0, 0], K.frame_J[0, 1], K.frame_J[1, 0], K.frame_J[1, 1]
+    for k in range(3):
+        r[k] = w[k] = aT[k] = aR[k] = 0.0
+        for c in range(nc):
+            JT[k, c] = JR[k, c] = 0.0
+    _set_identity3(A)
     e_end = 0
     ib = 0
     for j in range(nj):
         qa = q[nj + j]
         dqa = dq[nj + j]
-        _offset(r, A, w, JT, JR, aT, aR, D.j_off[j], nz, r, JT, aT)
+        ddqa = ddq[nj + j] if with_ddq else 0.0
+        _offset(r, A, w, JT, JR, aT, aR, D.j_off[j], nc, r, JT, aT)
         _matmul3(A, D.j_R[j], tmp)
         _copy_mat(tmp, A)
         _matvec(A, D.j_axis[j], u)
         # the axis turns with the parent frame: d/dt u = w x u
-        aR[0] += (w[1] * u[2] - w[2] * u[1]) * dqa
-        aR[1] += (w[2] * u[0] - w[0] * u[2]) * dqa
-        aR[2] += (w[0] * u[1] - w[1] * u[0]) * dqa
+        aR[0] += (w[1] * u[2] - w[2] * u[1]) * dqa + u[0] * ddqa
+        aR[1] += (w[2] * u[0] - w[0] * u[2]) * dqa + u[1] * ddqa
+        aR[2] += (w[0] * u[1] - w[1] * u[0]) * dqa + u[2] * ddqa
         for k in range(3):
             w[k] += u[k] * dqa
-            JR[k, j] += u[k]
+        if jac:
+            for k in range(3):
+                JR[k, j] += u[k]
         _rot_axis_into(D.j_axis[j], qa, Rq)
         _matmul3(A, Rq, tmp)
         _copy_mat(tmp, A)
         # housing j, rigid in the joint frame
-        _offset(r, A, w, JT, JR, aT, aR, D.h_c[j], nz, br[ib], bJT[ib], baT[ib])
+        # (a view of P's Jacobians only with them: every view costs reference counts, per sample)
+        _offset(r, A, w, JT, JR, aT, aR, D.h_c[j], nc, br[ib], bJT[ib] if jac else JT, baT[ib])
         bm[ib] = D.h_m[j]
         _matmul3(A, D.h_I[j], tmp)
         _matmul3(tmp, A.T, bI[ib])
-        _matmul3(A, D.h_L[j], bL[ib])
+        if jac:
+            _matmul3(A, D.h_L[j], bL[ib])
+            _copy_mat(JR, bJR[ib])
         _copy_vec(w, bw[ib])
-        _copy_mat(JR, bJR[ib])
         _copy_vec(aR, baR[ib])
         ncA[ib] = j + 1
         ncE[ib] = e_end
         ib += 1
         lk = D.j_link[j]
         if lk >= 0:
-            _offset(r, A, w, JT, JR, aT, aR, D.l_off[lk], nz, r, JT, aT)
-            _copy_vec(r, root_r[lk])
-            _copy_mat(A, root_A[lk])
-            first[lk] = ib
+            _offset(r, A, w, JT, JR, aT, aR, D.l_off[lk], nc, r, JT, aT)
+            _copy_vec(r, P.root_r[lk])
+            _copy_mat(A, P.root_A[lk])
+            P.first[lk] = ib
             e0 = D.l_e0[lk]
             ne = D.l_ne[lk]
-            qv = qe[:ne]
-            dqv = dqe[:ne]
+            qv = K.qe[:ne]
+            dqv = K.dqe[:ne]
+            ddqv = K.ddqe[:ne] if with_ddq else K.ddqe[:0]
             for i in range(ne):
                 qv[i] = q[2 * nj + e0 + i]
                 dqv[i] = dq[2 * nj + e0 + i]
+            for i in range(ddqv.size):
+                ddqv[i] = ddq[2 * nj + e0 + i]
             col0 = nj + e0
             for k in range(D.l_np[lk]):
-                _link_point(r, A, w, JT, JR, aT, aR, qv, dqv, col0, nz, D.l_xi[lk, k],
-                            D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k],
-                            br[ib], tmp, bw[ib], bJT[ib], bJR[ib], baT[ib], baR[ib], S)
+                _link_point(r, A, w, aT, aR, qv, dqv, ddqv, D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k],
+                            D.l_H[lk, k], br[ib], tmp, bw[ib], baT[ib], baR[ib], S)
+                if jac:
+                    _link_jacobians(A, JT, JR, col0, nc, ne, D.l_G[lk, k], D.l_Phi[lk, k], S, bJT[ib], bJR[ib])
                 bm[ib] = D.l_m[lk, k]
                 Ik = D.l_I[lk, k]
-                for a in range(3):
-                    for b in range(3):
-                        bI[ib, a, b] = tmp[a, 0] * Ik[0] * tmp[b, 0] + tmp[a, 1] * Ik[1] * tmp[b, 1] \
-                            + tmp[a, 2] * Ik[2] * tmp[b, 2]
-                    for b in range(3):
-                        bL[ib, a, b] = tmp[a, b] * np.sqrt(Ik[b])
+                for x in range(3):
+                    for y in range(3):
+                        bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
+                            + tmp[x, 2] * Ik[2] * tmp[y, 2]
+                    if jac:
+                        for y in range(3):
+                            bL[ib, x, y] = tmp[x, y] * np.sqrt(Ik[y])
                 ncA[ib] = j + 1
                 ncE[ib] = e0 + ne
                 ib += 1
-            _link_point(r, A, w, JT, JR, aT, aR, qv, dqv, col0, nz, D.l_L[lk],
-                        D.t_G[lk], D.t_Phi[lk], D.t_H[lk], r2, A2, w2, JT2, JR2, aT2, aR2, S)
+            _link_point(r, A, w, aT, aR, qv, dqv, ddqv, D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk],
+                        r2, A2, w2, aT2, aR2, S)
+            if jac:
+                _link_jacobians(A, JT, JR, col0, nc, ne, D.t_G[lk], D.t_Phi[lk], S, JT2, JR2)
             r, r2 = r2, r
             A, A2 = A2, A
             w, w2 = w2, w
@@ -438,23 +482,37 @@ def chain(q, dq, D):
             aR, aR2 = aR2, aR
             e_end = e0 + ne
     # payload, rigid in the last tip frame
-    _offset(r, A, w, JT, JR, aT, aR, D.p_c, nz, br[ib], bJT[ib], baT[ib])
+    _offset(r, A, w, JT, JR, aT, aR, D.p_c, nc, br[ib], bJT[ib] if jac else JT, baT[ib])
     bm[ib] = D.p_m
     _matmul3(A, D.p_I, tmp)
     _matmul3(tmp, A.T, bI[ib])
-    _matmul3(A, D.p_L, bL[ib])
+    if jac:
+        _matmul3(A, D.p_L, bL[ib])
+        _copy_mat(JR, bJR[ib])
     _copy_vec(w, bw[ib])
-    _copy_mat(JR, bJR[ib])
     _copy_vec(aR, baR[ib])
     ncA[ib] = nj
     ncE[ib] = e_end
-    ee_r = np.empty(3)
-    _matvec(A, D.ee_off, ee_r)
+    _matvec(A, D.ee_off, P.ee_r)
     for k in range(3):
-        ee_r[k] += r[k]
-    ee_A = np.empty((3, 3))
-    _copy_mat(A, ee_A)
-    return ChainPass(bm, bI, bL, br, bw, bJT, bJR, baT, baR, ncA, ncE, first, root_r, root_A, ee_r, ee_A)
+        P.ee_r[k] += r[k]
+    _copy_mat(A, P.ee_A)
+
+
+@njit(cache=True)
+def chain(q, dq, D):
+    """Forward pass over the chain at state (q, dq) = ((q_M, q_A, q_e), ...) with the Jacobians.
+
+    Returns a ChainPass (m, I, L, r, w, JT, JR, aT, aR, ncol_A, ncol_E, first, root_r, root_A, ee_r, ee_A):
+    per body b: mass m[b], world inertia I[b] (about its COG) and a factor L[b] with I = L L^T,
+    COG position r[b], angular velocity
+    w[b], Jacobians JT[b], JR[b] (3, nz) and bias accelerations aT[b], aR[b]; the body depends on the
+    columns 0..ncolA[b]-1 (q_A) and nj..nj+ncolE[b]-1 (q_e) of z only.  Link roots: first body index,
+    root position and orientation.  ee_r, ee_A: end-effector point and the last tip frame.
+    """
+    P, K = _chain_workspace(D, True)
+    _chain_walk(q, dq, q[:0], D, P, K)
+    return P
 
 
 class CentreLine(NamedTuple):
@@ -651,181 +709,11 @@ def _rigid_gravity_torques_into(q_joint, D, W, tau):
         tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
-# a call, not numba-IR inlined into _body_motion's two sites: ~10 s less cold compile for +2 ms
-# (+15 %) in a 1 kHz run's root_loads_series (3172 samples, 2 links), ~1.5 % of its simulate
-@internal
-def _acc_point(r0, A0, w0, a0, al0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_w, o_a, o_al, S):
-    """Like _link_point, for a known state and acceleration: pose, angular velocity, linear and
-    angular acceleration of a slice (or the tip) of a link (outputs must not alias inputs)."""
-    ne = qe.size
-    Hq = S[0]
-    qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2 = _ritz_sums(qe, dqe, G, Phi, H, Hq)
-    ar0 = ar1 = ar2 = 0.0
-    ap0 = ap1 = ap2 = 0.0
-    for i in range(ne):
-        ar0 -= Hq[i] * ddqe[i]
-        ar1 += G[0, i] * ddqe[i]
-        ar2 += G[1, i] * ddqe[i]
-        ap0 += Phi[0, i] * ddqe[i]
-        ap1 += Phi[1, i] * ddqe[i]
-        ap2 += Phi[2, i] * ddqe[i]
-    rho0 = xi - 0.5 * qHq
-    ar0 -= dHd
-    d0 = A0[0, 0] * rho0 + A0[0, 1] * rho1 + A0[0, 2] * rho2
-    d1 = A0[1, 0] * rho0 + A0[1, 1] * rho1 + A0[1, 2] * rho2
-    d2 = A0[2, 0] * rho0 + A0[2, 1] * rho1 + A0[2, 2] * rho2
-    v0 = A0[0, 0] * dr0 + A0[0, 1] * dr1 + A0[0, 2] * dr2
-    v1 = A0[1, 0] * dr0 + A0[1, 1] * dr1 + A0[1, 2] * dr2
-    v2 = A0[2, 0] * dr0 + A0[2, 1] * dr1 + A0[2, 2] * dr2
-    c0 = w0[1] * d2 - w0[2] * d1
-    c1 = w0[2] * d0 - w0[0] * d2
-    c2 = w0[0] * d1 - w0[1] * d0
-    o_r[0] = r0[0] + d0
-    o_r[1] = r0[1] + d1
-    o_r[2] = r0[2] + d2
-    o_a[0] = (a0[0] + al0[1] * d2 - al0[2] * d1 + w0[1] * c2 - w0[2] * c1 + 2.0 * (w0[1] * v2 - w0[2] * v1)
-              + A0[0, 0] * ar0 + A0[0, 1] * ar1 + A0[0, 2] * ar2)
-    o_a[1] = (a0[1] + al0[2] * d0 - al0[0] * d2 + w0[2] * c0 - w0[0] * c2 + 2.0 * (w0[2] * v0 - w0[0] * v2)
-              + A0[1, 0] * ar0 + A0[1, 1] * ar1 + A0[1, 2] * ar2)
-    o_a[2] = (a0[2] + al0[0] * d1 - al0[1] * d0 + w0[0] * c1 - w0[1] * c0 + 2.0 * (w0[0] * v1 - w0[1] * v0)
-              + A0[2, 0] * ar0 + A0[2, 1] * ar1 + A0[2, 2] * ar2)
-    _slice_turn(A0, w0, al0, ph0, ph1, ph2, dp0, dp1, dp2, ap0, ap1, ap2, S, o_A, o_w, o_al)
-
-
-@njit(cache=True, inline="always")
-def _acc_offset(r, A, w, a, al, p, o_r, o_a):
-    d0 = A[0, 0] * p[0] + A[0, 1] * p[1] + A[0, 2] * p[2]
-    d1 = A[1, 0] * p[0] + A[1, 1] * p[1] + A[1, 2] * p[2]
-    d2 = A[2, 0] * p[0] + A[2, 1] * p[1] + A[2, 2] * p[2]
-    c0 = w[1] * d2 - w[2] * d1
-    c1 = w[2] * d0 - w[0] * d2
-    c2 = w[0] * d1 - w[1] * d0
-    o_a[0] = a[0] + al[1] * d2 - al[2] * d1 + w[1] * c2 - w[2] * c1
-    o_a[1] = a[1] + al[2] * d0 - al[0] * d2 + w[2] * c0 - w[0] * c2
-    o_a[2] = a[2] + al[0] * d1 - al[1] * d0 + w[0] * c1 - w[1] * c0
-    o_r[0] = r[0] + d0
-    o_r[1] = r[1] + d1
-    o_r[2] = r[2] + d2
-
-
-class BodyMotion(NamedTuple):
-    """body_accelerations' results and scratch, allocated once by _body_motion_workspace(D) and
-    overwritten by every _body_motion call (a series of samples reuses one)."""
-
-    m: np.ndarray             # (nb,) body masses
-    I: np.ndarray             # (nb, 3, 3) world inertias about the COGs
-    r: np.ndarray             # (nb, 3) COG positions
-    w: np.ndarray             # (nb, 3) angular velocities
-    a: np.ndarray             # (nb, 3) COG accelerations
-    al: np.ndarray            # (nb, 3) angular accelerations
-    first: np.ndarray         # (nl,) first body of each link
-    root_r: np.ndarray        # (nl, 3) link root positions
-    root_A: np.ndarray        # (nl, 3, 3) link root orientations
-    S: np.ndarray             # scratch of _acc_point
-    qe: np.ndarray            # (E,) one link's q_e, dq_e, ddq_e
-    dqe: np.ndarray
-    ddqe: np.ndarray
-    tmp: np.ndarray           # (3, 3)
-    Rq: np.ndarray            # (3, 3) joint rotation
-    u: np.ndarray             # (3,) joint axis
-    frame: np.ndarray         # (2, 4, 3) current and next frame: r, w, a, alpha
-    frame_A: np.ndarray       # (2, 3, 3) their orientations
-
-
-@internal
-def _body_motion_workspace(D):
-    nb = _n_bodies(D)
-    nl = D.l_L.size
-    E = D.l_G.shape[3]
-    return BodyMotion(np.zeros(nb), np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3)),
-                      np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros(nl, np.int64), np.zeros((nl, 3)),
-                      np.zeros((nl, 3, 3)), np.zeros((7, max(E, 3))), np.zeros(E), np.zeros(E), np.zeros(E),
-                      np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros((2, 4, 3)), np.zeros((2, 3, 3)))
-
-
-# once per sample: a call; inlined (with its 2 x _acc_point) into root_loads_series it took ~70 s to compile
-@internal
-def _body_motion(q, dq, ddq, D, W):
-    """body_accelerations into the workspace W (a BodyMotion): no allocation."""
-    nj = D.nj
-    bm, bI, br, bw, ba, bal = W.m, W.I, W.r, W.w, W.a, W.al
-    S, tmp, Rq, u = W.S, W.tmp, W.Rq, W.u
-    # the current frame (r, A, w, a, al) and the next (the link tip), swapped at every link
-    r, w, a, al = W.frame[0, 0], W.frame[0, 1], W.frame[0, 2], W.frame[0, 3]
-    r2, w2, a2, al2 = W.frame[1, 0], W.frame[1, 1], W.frame[1, 2], W.frame[1, 3]
-    A, A2 = W.frame_A[0], W.frame_A[1]
-    for k in range(3):
-        r[k] = w[k] = a[k] = al[k] = 0.0
-    _set_identity3(A)
-    ib = 0
-    for j in range(nj):
-        _acc_offset(r, A, w, a, al, D.j_off[j], r, a)
-        _matmul3(A, D.j_R[j], tmp)
-        _copy_mat(tmp, A)
-        _matvec(A, D.j_axis[j], u)
-        dqa = dq[nj + j]
-        ddqa = ddq[nj + j]
-        al[0] += (w[1] * u[2] - w[2] * u[1]) * dqa + u[0] * ddqa
-        al[1] += (w[2] * u[0] - w[0] * u[2]) * dqa + u[1] * ddqa
-        al[2] += (w[0] * u[1] - w[1] * u[0]) * dqa + u[2] * ddqa
-        for k in range(3):
-            w[k] += u[k] * dqa
-        _rot_axis_into(D.j_axis[j], q[nj + j], Rq)
-        _matmul3(A, Rq, tmp)
-        _copy_mat(tmp, A)
-        _acc_offset(r, A, w, a, al, D.h_c[j], br[ib], ba[ib])
-        bm[ib] = D.h_m[j]
-        _matmul3(A, D.h_I[j], tmp)
-        _matmul3(tmp, A.T, bI[ib])
-        _copy_vec(w, bw[ib])
-        _copy_vec(al, bal[ib])
-        ib += 1
-        lk = D.j_link[j]
-        if lk >= 0:
-            _acc_offset(r, A, w, a, al, D.l_off[lk], r, a)
-            _copy_vec(r, W.root_r[lk])
-            _copy_mat(A, W.root_A[lk])
-            W.first[lk] = ib
-            e0 = D.l_e0[lk]
-            ne = D.l_ne[lk]
-            qv = W.qe[:ne]
-            dqv = W.dqe[:ne]
-            ddqv = W.ddqe[:ne]
-            for i in range(ne):
-                qv[i] = q[2 * nj + e0 + i]
-                dqv[i] = dq[2 * nj + e0 + i]
-                ddqv[i] = ddq[2 * nj + e0 + i]
-            for k in range(D.l_np[lk]):
-                _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_xi[lk, k], D.l_G[lk, k], D.l_Phi[lk, k],
-                           D.l_H[lk, k], br[ib], tmp, bw[ib], ba[ib], bal[ib], S)
-                bm[ib] = D.l_m[lk, k]
-                Ik = D.l_I[lk, k]
-                for x in range(3):
-                    for y in range(3):
-                        bI[ib, x, y] = tmp[x, 0] * Ik[0] * tmp[y, 0] + tmp[x, 1] * Ik[1] * tmp[y, 1] \
-                            + tmp[x, 2] * Ik[2] * tmp[y, 2]
-                ib += 1
-            _acc_point(r, A, w, a, al, qv, dqv, ddqv, D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk],
-                       r2, A2, w2, a2, al2, S)
-            r, r2 = r2, r
-            A, A2 = A2, A
-            w, w2 = w2, w
-            a, a2 = a2, a
-            al, al2 = al2, al
-    _acc_offset(r, A, w, a, al, D.p_c, br[ib], ba[ib])
-    bm[ib] = D.p_m
-    _matmul3(A, D.p_I, tmp)
-    _matmul3(tmp, A.T, bI[ib])
-    _copy_vec(w, bw[ib])
-    _copy_vec(al, bal[ib])
-
-
 @njit(cache=True)
 def body_accelerations(q, dq, ddq, D):
     """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
     angular velocity, linear and angular acceleration; plus link roots (first body, position,
-    orientation).  The same kinematics as chain(): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R.
-    (_body_motion does it into a reusable workspace.)"""
-    W = _body_motion_workspace(D)
-    _body_motion(q, dq, ddq, D, W)
-    return W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r, W.root_A
+    orientation).  The same walk as chain() (_chain_walk): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R."""
+    P, K = _chain_workspace(D, False)
+    _chain_walk(q, dq, ddq, D, P, K)
+    return P.m, P.I, P.r, P.w, P.aT, P.aR, P.first, P.root_r, P.root_A

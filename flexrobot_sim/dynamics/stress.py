@@ -16,19 +16,19 @@ section's stress points then follow from section.stresses.
 import numpy as np
 from numba import njit
 
-from .kinematics import _body_motion, _body_motion_workspace, chain
+from .kinematics import _chain_walk, _chain_workspace, chain
 
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")
 
 
-# inlined into its one caller (one LLVM module less to optimise, issue 17); _body_motion stays a call
+# inlined into its one caller (one LLVM module less to optimise, issue 17); the walk stays a call
 # (inlining both into root_loads_series cost ~70 s of cold compile)
 @njit(cache=True, inline="always")
-def _root_loads_one(q, v, acc, D, W, F, Mo, out):
-    """Section loads (nl, 6) of one sample into out; W: a kinematics.BodyMotion workspace, F, Mo:
-    (nl, 3) scratch for the world-frame resultants."""
-    _body_motion(q, v, acc, D, W)
-    bm, bI, br, bw, ba, bal, first, root_r = W.m, W.I, W.r, W.w, W.a, W.al, W.first, W.root_r
+def _root_loads_one(q, v, acc, D, P, K, F, Mo, out):
+    """Section loads (nl, 6) of one sample into out; P, K: kinematics._chain_workspace without
+    Jacobians, F, Mo: (nl, 3) scratch for the world-frame resultants."""
+    _chain_walk(q, v, acc, D, P, K)
+    bm, bI, br, bw, ba, bal, first, root_r = P.m, P.I, P.r, P.w, P.aT, P.aR, P.first, P.root_r
     nl = first.size
     g = D.g
     for lk in range(nl):
@@ -61,7 +61,7 @@ def _root_loads_one(q, v, acc, D, W, F, Mo, out):
             Mo[lk, 0] += d1 * f2 - d2 * f1 - dL0
             Mo[lk, 1] += d2 * f0 - d0 * f2 - dL1
             Mo[lk, 2] += d0 * f1 - d1 * f0 - dL2
-    root_A = W.root_A
+    root_A = P.root_A
     for lk in range(nl):
         for k in range(3):
             out[lk, k] = root_A[lk, 0, k] * F[lk, 0] + root_A[lk, 1, k] * F[lk, 1] + root_A[lk, 2, k] * F[lk, 2]
@@ -75,11 +75,11 @@ def root_loads_series(Q, V, ACC, D):
     n = Q.shape[0]
     nl = D.l_L.size
     out = np.zeros((n, nl, 6))
-    W = _body_motion_workspace(D)            # one workspace for the whole series
+    P, K = _chain_workspace(D, False)        # one workspace for the whole series
     F = np.zeros((nl, 3))
     Mo = np.zeros((nl, 3))
     for i in range(n):
-        _root_loads_one(Q[i], V[i], ACC[i], D, W, F, Mo, out[i])
+        _root_loads_one(Q[i], V[i], ACC[i], D, P, K, F, Mo, out[i])
     return out
 
 

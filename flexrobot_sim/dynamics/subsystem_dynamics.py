@@ -50,7 +50,7 @@ from . import integrate
 from . import model as direct_model
 from .gearbox import gear_torque
 from .jit import internal
-from .kinematics import _copy_mat, _copy_vec, _link_point, _matmul3, _matvec, _rot_axis_into
+from .kinematics import _copy_mat, _copy_vec, _link_jacobians, _link_point, _matmul3, _matvec, _rot_axis_into
 
 CHOICES = ("auto", "direct", "recursive")
 # Measured with benchmarks/dynamics_bench.py (2 cores, shapes (3, 3, 2) per link): at 1 link both
@@ -315,7 +315,7 @@ def _recursion_workspace(D):
         np.zeros((nj, 6, E)), np.zeros((nj, 6)), np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj, 6)),
         np.zeros((nj, 3)), np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros((nj, E, 7)),
         np.zeros((nj, 6, 6)), np.zeros((nj, 6)), np.zeros(nj), np.zeros(nj),
-        np.zeros((7, max(E, 3))), np.zeros((3, E)), np.zeros((3, E)), np.zeros((3, 1)), np.zeros(3),
+        np.zeros((8, max(E, 3))), np.zeros((3, E)), np.zeros((3, E)), np.zeros((3, 1)), np.zeros(3),
         np.zeros(E), np.zeros(E), np.zeros((5, 3, 3)), np.zeros((11, 3)), np.zeros(3), np.zeros((3, 3)),
         np.zeros((6, E)), np.zeros((6, E)), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6)))
 
@@ -413,9 +413,9 @@ def _local_blocks(q, dq, D, Q, S_el, W):
                     for i in range(ne):
                         JTs[a, i] = 0.0
                         JRs[a, i] = 0.0
-                _link_point(root, Aj, w, dumJ, dumJ, aT0, zero3, qs, dqs, 0, 0, D.l_xi[lk, k],
-                            D.l_G[lk, k], D.l_Phi[lk, k], D.l_H[lk, k],
-                            ob_r, Ab, ob_w, JTs, JRs, ob_aT, ob_aR, S)
+                _link_point(root, Aj, w, aT0, zero3, qs, dqs, qs[:0], D.l_xi[lk, k], D.l_G[lk, k],
+                            D.l_Phi[lk, k], D.l_H[lk, k], ob_r, Ab, ob_w, ob_aT, ob_aR, S)
+                _link_jacobians(Aj, dumJ, dumJ, 0, 0, ne, D.l_G[lk, k], D.l_Phi[lk, k], S, JTs, JRs)
                 Ik = D.l_I[lk, k]
                 for a in range(3):
                     for b in range(3):
@@ -431,8 +431,9 @@ def _local_blocks(q, dq, D, Q, S_el, W):
                 for i in range(ne):
                     JTs[a, i] = 0.0
                     JRs[a, i] = 0.0
-            _link_point(root, Aj, w, dumJ, dumJ, aT0, zero3, qs, dqs, 0, 0, D.l_L[lk],
-                        D.t_G[lk], D.t_Phi[lk], D.t_H[lk], ob_r, Ab, ob_w, JTs, JRs, ob_aT, ob_aR, S)
+            _link_point(root, Aj, w, aT0, zero3, qs, dqs, qs[:0], D.l_L[lk], D.t_G[lk], D.t_Phi[lk], D.t_H[lk],
+                        ob_r, Ab, ob_w, ob_aT, ob_aR, S)
+            _link_jacobians(Aj, dumJ, dumJ, 0, 0, ne, D.t_G[lk], D.t_Phi[lk], S, JTs, JRs)
             for i in range(ne):
                 for k in range(3):
                     Pt[j, k, i] = JTs[k, i]
