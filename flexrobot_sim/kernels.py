@@ -216,10 +216,11 @@ def _run_groups(numbers: list[int], out) -> None:
 
 
 # The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
-# simulation shares) against the recursive stepper, the fatigue kernels and the model's other entry
-# points (Python over the direct group's kernels, which the first half has cached by then): 46.4 s
-# against 30.0 + 9.0 + 8.0 s in one process, cold, 2026-12-18.
-_HALVES = ([1], [2, 5, 4])
+# simulation shares) against the fatigue kernels, the recursive stepper and the model's other entry
+# points (Python over the direct group's kernels, which the first half has cached by then; the
+# fatigue kernels first, so that the recursive group's simulator finds the gravity series cached
+# too): 39.4 s against 8.3 + 29.5 + 9.8 s, cold, make setup on 2026-12-18.
+_HALVES = ([1], [5, 2, 4])
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:

@@ -83,33 +83,22 @@ def root_loads_series(Q, V, ACC, D):
     return out
 
 
-@njit(cache=True)
-def _axial_extension_one(q, v, acc, D, lk):
-    nj = D.nj
-    c = chain(q, v, D)
-    bm, bJT, baT, first, root_A = c.m, c.JT, c.aT, c.first, c.root_A
-    ddz = np.ascontiguousarray(acc[nj:])
-    A0 = root_A[lk]
-    total = 0.0
-    npts = D.l_np[lk]
-    for b in range(first[lk], bm.size):
-        a = bJT[b] @ ddz + baT[b]
-        fx = 0.0
-        for k in range(3):
-            fx += bm[b] * (D.g[k] - a[k]) * A0[k, 0]
-        k = b - first[lk]
-        xi = D.l_xi[lk, k] if k < npts else D.l_L[lk]
-        total += xi * fx
-    return total
-
-
 def axial_extension(model, q, v, acc, link: int) -> float:
     """Axial elongation (m) of link `link` (0-based) from its axial force distribution N(xi):
     u(L) = int_0^L N / (E A) dxi; with the slice loads f_k at the Gauss stations and the tip load
     F_tip this integral is exactly sum_k xi_k f_k + L F_tip (the axially rigid model has no axial
     coordinate, so this is the recovered extension)."""
-    total = _axial_extension_one(np.asarray(q, float), np.asarray(v, float), np.asarray(acc, float),
-                                 model.data, int(link))
+    D = model.data
+    lk = int(link)
+    c = chain(np.asarray(q, float), np.asarray(v, float), D)     # numpy over chain(): no kernel of its own
+    b0 = int(c.first[lk])
+    ddz = np.asarray(acc, float)[D.nj:]
+    a = np.einsum("bij,j->bi", c.JT[b0:], ddz) + c.aT[b0:]        # outboard bodies' accelerations
+    fx = c.m[b0:] * ((D.g - a) @ c.root_A[lk][:, 0])               # their axial loads m (g - a) . x_root
+    k = np.arange(fx.size)
+    npts = int(D.l_np[lk])
+    xi = np.where(k < npts, D.l_xi[lk, np.minimum(k, npts - 1)], D.l_L[lk])
+    total = float(xi @ fx)
     return float(total / model.links[link].EA_n)
 
 
