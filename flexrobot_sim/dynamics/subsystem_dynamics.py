@@ -708,8 +708,8 @@ def genalpha_run(D, x0, ref, gains, tangent, settings):
 class ForwardDynamics:
     """One forward-dynamics path behind the model interface.
 
-    accelerations(q, dq, tau, D) -> ddq and genalpha_run(...) (integrate.genalpha_run's signature)
-    are numba functions on the ModelData `model.data`.
+    accelerations(q, dq, tau, D) -> ddq (Python over the path's kernels) and genalpha_run(...)
+    (integrate.genalpha_run's signature, a numba kernel), both on the ModelData `model.data`.
     """
 
     name: str               # "direct" or "recursive"
