@@ -155,6 +155,21 @@ def _offset(r, A, w, JT, JR, aT, aR, p, ncol, o_r, o_JT, o_aT):
 
 
 @njit(cache=True, inline="always")
+def _station_maps(Hq, G, Phi, x):
+    """The linear maps of a link station applied to Ritz values x (q_e, dq_e or ddq_e of the link):
+    (-(H q_e)^T x, G x (2), Phi x (3)), Hq = H q_e; summed in index order."""
+    s0 = s1 = s2 = p0 = p1 = p2 = 0.0
+    for i in range(x.size):
+        s0 -= Hq[i] * x[i]
+        s1 += G[0, i] * x[i]
+        s2 += G[1, i] * x[i]
+        p0 += Phi[0, i] * x[i]
+        p1 += Phi[1, i] * x[i]
+        p2 += Phi[2, i] * x[i]
+    return s0, s1, s2, p0, p1, p2
+
+
+@njit(cache=True, inline="always")
 def _ritz_sums(qe, dqe, G, Phi, H, Hq):
     """The Ritz sums of a link station: Hq = H qe (written into Hq) and
     (q^T H q, dq^T H dq, rho_1, rho_2, drho_0, drho_1, drho_2, phi_0..2, dphi_0..2) with
@@ -165,33 +180,15 @@ def _ritz_sums(qe, dqe, G, Phi, H, Hq):
         for k in range(ne):
             acc += H[i, k] * qe[k]
         Hq[i] = acc
-    qHq = 0.0
     dHd = 0.0
-    rho1 = 0.0
-    rho2 = 0.0
-    dr0 = 0.0
-    dr1 = 0.0
-    dr2 = 0.0
-    ph0 = ph1 = ph2 = 0.0
-    dp0 = dp1 = dp2 = 0.0
     for i in range(ne):
-        qHq += qe[i] * Hq[i]
         acc = 0.0
         for k in range(ne):
             acc += H[i, k] * dqe[k]
         dHd += dqe[i] * acc
-        rho1 += G[0, i] * qe[i]
-        rho2 += G[1, i] * qe[i]
-        dr0 -= Hq[i] * dqe[i]
-        dr1 += G[0, i] * dqe[i]
-        dr2 += G[1, i] * dqe[i]
-        ph0 += Phi[0, i] * qe[i]
-        ph1 += Phi[1, i] * qe[i]
-        ph2 += Phi[2, i] * qe[i]
-        dp0 += Phi[0, i] * dqe[i]
-        dp1 += Phi[1, i] * dqe[i]
-        dp2 += Phi[2, i] * dqe[i]
-    return qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2
+    mqHq, rho1, rho2, ph0, ph1, ph2 = _station_maps(Hq, G, Phi, qe)     # -(H q)^T q = -q^T H q
+    dr0, dr1, dr2, dp0, dp1, dp2 = _station_maps(Hq, G, Phi, dqe)
+    return -mqHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2
 
 
 @njit(cache=True, inline="always")
@@ -243,15 +240,7 @@ def _link_point(r0, A0, w0, aT0, aR0, qe, dqe, ddqe, xi, G, Phi, H, o_r, o_A, o_
     Hq = S[0]
     qHq, dHd, rho1, rho2, dr0, dr1, dr2, ph0, ph1, ph2, dp0, dp1, dp2 = _ritz_sums(qe, dqe, G, Phi, H, Hq)
     # A0^T of the point's relative acceleration: (-(H q)^T ddq - dq^T H dq, G ddq); the slice turn's Phi ddq
-    ar0 = ar1 = ar2 = 0.0
-    ap0 = ap1 = ap2 = 0.0
-    for i in range(ddqe.size):
-        ar0 -= Hq[i] * ddqe[i]
-        ar1 += G[0, i] * ddqe[i]
-        ar2 += G[1, i] * ddqe[i]
-        ap0 += Phi[0, i] * ddqe[i]
-        ap1 += Phi[1, i] * ddqe[i]
-        ap2 += Phi[2, i] * ddqe[i]
+    ar0, ar1, ar2, ap0, ap1, ap2 = _station_maps(Hq, G, Phi, ddqe)
     ar0 -= dHd
     rho0 = xi - 0.5 * qHq
     # d = A0 rho, A0 drho
