@@ -114,7 +114,7 @@ def main():
         ee_ref = model.end_effector_series(Q)
         # Radau's accelerations for the stress recovery: from the equations of motion at its states
         acc = np.array([_acc(sim, t, q, v) for t, q, v in zip(res.t_s, Q, V, strict=True)])
-        loads = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V), acc, model.data)
+        loads = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V), acc, model.data)[0]
         _, sig_ref, tau_ref, _ = stresses(robot, loads)
         josc_ref = np.linalg.norm(res.ee_desired_m - ee_ref, axis=1).max()
         nj = model.nj

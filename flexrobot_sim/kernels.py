@@ -82,7 +82,8 @@ def _prescribed() -> None:
 def _model_functions() -> None:
     from .dynamics import stress, subsystem_dynamics
     from .dynamics.end_effector import end_effector_pose_series
-    from .dynamics.model import build_model, energy, gravity_torques
+    from .dynamics.model import build_model, energy
+    from .dynamics.rigid_robot import gravity_torques, rigid_end_effector_pose_series
 
     m = build_model(_chain(2, dynamics="auto"))
     D = m.data
@@ -91,14 +92,17 @@ def _model_functions() -> None:
     tau = np.zeros(D.nj)
     energy(q, dq, D)
     m.accelerations(q, dq, tau)
-    m.end_effector(q)
-    end_effector_pose_series(q[None, :], D)
     gravity_torques(q[:D.nj].copy(), D)
     subsystem_dynamics.accelerations(q, dq, tau, D)
     stress.axial_extension(m, q, dq, dq, 0)
     from .dynamics.kinematics import body_accelerations
 
     body_accelerations(q, dq, dq, D)
+    # last: Python over the direct group's series kernels, which the other process may still be
+    # compiling when this group starts (the end-effector poses of the root loads and the rigid walk)
+    m.end_effector(q)
+    end_effector_pose_series(q[None, :], D)
+    rigid_end_effector_pose_series(q[None, :D.nj], D)
 
 
 def _fatigue() -> None:
@@ -161,11 +165,10 @@ def dispatchers() -> dict[str, object]:
 
 def _entry_points():
     """(group, dispatcher) of the kernels a simulation calls from Python."""
-    from .dynamics import integrate, kinematics, model, stress, subsystem_dynamics
+    from .dynamics import integrate, model, rigid_robot, stress, subsystem_dynamics
 
     return [("direct dynamics", integrate.genalpha_run), ("direct dynamics", model.mass_and_rhs),
-            ("direct dynamics", model.gravity_torques_series), ("direct dynamics", kinematics.end_effector_series),
-            ("direct dynamics", stress.root_loads_series),
+            ("direct dynamics", rigid_robot._rigid_series), ("direct dynamics", stress.root_loads_series),
             ("recursive dynamics", subsystem_dynamics.genalpha_run)]
 
 

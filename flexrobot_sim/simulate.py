@@ -26,7 +26,6 @@ from flexrobot_common.errors import UserError
 from . import criteria as _criteria
 from . import run_checks
 from .dynamics.control import PDGains, feedforward, pd_torque
-from .dynamics.end_effector import end_effector_pose_series
 from .dynamics.gearbox import gear_torque
 from .dynamics.integrate import (
     NEWTON_FAILED,
@@ -35,7 +34,8 @@ from .dynamics.integrate import (
     genalpha_coefficients,
     genalpha_run,
 )
-from .dynamics.model import build_model, gravity_torques, mass_and_rhs
+from .dynamics.model import build_model, mass_and_rhs
+from .dynamics.rigid_robot import gravity_torques, rigid_end_effector_pose_series
 from .dynamics.solver_interface import GenAlphaSettings, Reference, StepState, Tangent
 from .dynamics.stress import LOAD_NAMES, root_loads_series, stresses
 from .dynamics.subsystem_dynamics import select_forward_dynamics
@@ -170,7 +170,7 @@ class Simulator:
                 q = self.static_equilibrium(q_d)
             except SimulationError:
                 return None
-            rest[int(k)] = (m.end_effector_series(m.rigid_state(q_d)[None, :])
+            rest[int(k)] = (rigid_end_effector_pose_series(q_d, m.data)[0]
                             - m.end_effector_series(q[None, :]))[0].tolist()
         return [rest[int(k)] for k in waypoint]
 
@@ -343,20 +343,16 @@ class Simulator:
             col = int(np.argwhere(~np.isfinite(Q[bad]) | ~np.isfinite(V[bad]))[0, 0])
             raise SimulationError(f"the simulation diverged at t = {t[bad]:.6f} s: non-finite state "
                                   f"{self.model.coordinate_names()[col]}")
-        q_rigid = np.zeros_like(Q)
-        q_rigid[:, nj:2 * nj] = QD
-        ee_d = m.end_effector_series(q_rigid)
-        ee_a = m.end_effector_series(Q)
+        # the actual end-effector pose comes with the root loads (one walk per sample)
+        loads, ee_a, R_a = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V),
+                                             np.ascontiguousarray(ACC), D)
+        ee_d, R_d = rigid_end_effector_pose_series(QD, D)      # the desired path: undeformed at q_d
         err = ee_d - ee_a
         # orientation error and the deflection the structure causes (same q_A, q_e = 0), sec. 3.2
-        rot_err = _criteria.rotation_angle_rad(end_effector_pose_series(q_rigid, D)[1],
-                                               end_effector_pose_series(Q, D)[1])
-        q_stiff = Q.copy()
-        q_stiff[:, 2 * nj:] = 0.0
-        ee_el = ee_a - m.end_effector_series(q_stiff)
+        rot_err = _criteria.rotation_angle_rad(R_d, R_a)
+        ee_el = ee_a - rigid_end_effector_pose_series(Q[:, nj:2 * nj], D)[0]
         crit = _criteria.run_criteria(t, err, rot_err, ee_el, self.dwell_windows_s, self.settle_tol_m,
                                       self.dwell_rest_error_m)
-        loads = root_loads_series(np.ascontiguousarray(Q), np.ascontiguousarray(V), np.ascontiguousarray(ACC), D)
         names, sig, tau, mats = stresses(self.robot, loads)
         load_names = [f"{lk.name}.root.{c}" for lk in self.robot.links for c in LOAD_NAMES]
         tau_gear = gear_torque(D.c, D.d, Q[:, :nj], Q[:, nj:2 * nj], V[:, :nj], V[:, nj:2 * nj])

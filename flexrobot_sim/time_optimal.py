@@ -34,7 +34,8 @@ from scipy.interpolate import PPoly
 
 from flexrobot_common.errors import UserError
 
-from .dynamics.model import build_model, gravity_torques_series, mass_and_rhs
+from .dynamics.model import build_model, mass_and_rhs
+from .dynamics.rigid_robot import gravity_torques_series
 from .trajectory import WaypointCycle, _as_finite, _per_joint, _validate_waypoints
 
 DEFAULT_SMOOTHING_S = 0.05      # moving-average length: shorter than the double-S jerk phase of the default robot

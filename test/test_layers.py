@@ -27,7 +27,6 @@ CORE_FORBIDDEN_PREFIX = ("flexrobot_sim.cli",)          # cli, cli_sim, cli_traj
 # Function-level imports in the files of the physics core and the kernel warm-up (rewritten in a
 # separate step of issue 15): listed one by one, so a new one fails the test.
 PENDING = {
-    ("flexrobot_sim.dynamics.control", "flexrobot_sim.dynamics.model"),
     ("flexrobot_sim.dynamics.integrate", "scipy.integrate"),
     ("flexrobot_sim.dynamics.integrate", "flexrobot_sim.dynamics.control"),
     ("flexrobot_sim.dynamics.link", "scipy.linalg"),
@@ -40,7 +39,8 @@ PENDING = {
     "flexrobot_fatigue.haigh", "flexrobot_fatigue.rainflow", "flexrobot_fatigue.woehler",
     "flexrobot_fatigue.material", "flexrobot_fatigue.periodic", "importlib", "pkgutil",
     "numba.core.registry", "flexrobot_sim", "os", "subprocess", "argparse", "flexrobot_sim.kernels",
-    "flexrobot_sim.example_robots", "flexrobot_sim.dynamics.solver_interface", "flexrobot_sim.dynamics.end_effector")}
+    "flexrobot_sim.example_robots", "flexrobot_sim.dynamics.solver_interface", "flexrobot_sim.dynamics.end_effector",
+    "flexrobot_sim.dynamics.rigid_robot")}
 
 
 class Import:

@@ -113,7 +113,7 @@ def test_acceleration_pass_matches_the_jacobians():
 def test_rigid_gravity_feedforward_is_the_models_static_torque():
     """control's gravity compensation (rigid chain, link masses at mid-length) equals the joint rows
     of the full model's bias at rest with q_e = 0 (Gauss slices)."""
-    from flexrobot_sim.dynamics.model import gravity_torques
+    from flexrobot_sim.dynamics.rigid_robot import gravity_torques
 
     model = build_model(free_robot(gravity=(0.0, 0.0, -9.81)))
     D = model.data

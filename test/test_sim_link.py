@@ -61,7 +61,7 @@ def _static(spec):
     robot = parse_robot(spec)
     model, q, _, _, _ = held_equilibrium(robot, [0.0])
     zero = np.zeros((1, q.size))
-    loads = root_loads_series(q[None, :].copy(), zero, zero.copy(), model.data)[0, 0]
+    loads = root_loads_series(q[None, :].copy(), zero, zero.copy(), model.data)[0][0, 0]
     return robot, model, q, loads
 
 

@@ -3,7 +3,7 @@
     tau_motor = sat( kp (q_d - q_M) + kd (dq_d - dq_M) + tau_g(q_d) ),  |tau_motor| <= tau_max
 
 with the optional gravity compensation tau_g(q_d): the torques holding the rigid, undeformed robot
-at the desired pose (model.gravity_torques), a feed-forward computed from the trajectory.  All
+at the desired pose (rigid_robot.gravity_torques), a feed-forward computed from the trajectory.  All
 torques are referred to the gear output side.
 """
 
@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .rigid_robot import gravity_torques_series
 from .solver_interface import ControllerGains
 
 
@@ -58,8 +59,6 @@ def pd_torque(q_M, dq_M, q_d, dq_d, tau_ff, kp, kd, tau_max):
 
 def feedforward(model, gains: PDGains, q_d):
     """Gravity-compensation torques (n, nj) along the desired joint positions q_d (n, nj)."""
-    from .model import gravity_torques_series
-
     q_d = np.ascontiguousarray(np.atleast_2d(q_d), dtype=float)
     if not gains.gravity_compensation:
         return np.zeros_like(q_d)

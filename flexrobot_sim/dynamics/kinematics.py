@@ -22,10 +22,12 @@ write into preallocated arrays (no temporaries; the series functions allocate th
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
 array per call and dominated these kernels.  The once-per-sample walk (_chain_walk, shared by
-chain() with Jacobians and by the root loads with known accelerations), the end effector and the
-link point of a slice (_link_point, shared with the recursion's step 1) are plain calls instead:
+chain() with Jacobians and by the root loads, body accelerations and end-effector pose with known
+accelerations) and the link point of a slice (_link_point, shared with the recursion's step 1) are
+plain calls instead:
 numba-IR inlining multiplies the cold compile time of every caller, and the call costs a few per
-cent of those kernels at most (issue 17).
+cent of those kernels at most (issue 17).  The undeformed robot (q_e = 0) has its own walk
+(rigid_robot.py).
 Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
 ModelData's 36 arrays, to compile), and copies are element loops (_copy_vec, _copy_mat): numba
 lowers every slice assignment as a broadcasting loop nest of its own.
@@ -547,155 +549,6 @@ def centre_line(q, D) -> CentreLine:
             ib += int(D.l_np[lk])
     segs.append((prev, ee_r))
     return CentreLine(links, br[hidx], ee_r, np.array(segs))
-
-
-# once per sample: a call, not numba-IR inlining, which cost ~10 s of cold compile per caller
-@internal
-def _end_effector_into(q, D, S, out):
-    """End-effector position (world) at q (positions only) into out; S: (4, 3, 3) scratch.
-    Walks the chain to the last tip frame (r, A) and adds the end-effector offset."""
-    nj = D.nj
-    A, R, T, tmp = S[0], S[1], S[2], S[3]
-    _set_identity3(A)
-    r0 = r1 = r2 = 0.0
-    for j in range(nj):
-        off = D.j_off[j]
-        r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
-        r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
-        r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
-        _matmul3(A, D.j_R[j], tmp)
-        _rot_axis_into(D.j_axis[j], q[nj + j], R)
-        _matmul3(tmp, R, A)
-        lk = D.j_link[j]
-        if lk >= 0:
-            off = D.l_off[lk]
-            r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
-            r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
-            r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
-            e0 = 2 * nj + D.l_e0[lk]
-            ne = D.l_ne[lk]
-            qHq = 0.0
-            rho1 = rho2 = p0 = p1 = p2 = 0.0
-            for i in range(ne):
-                qi = q[e0 + i]
-                acc = 0.0
-                for k in range(ne):
-                    acc += D.t_H[lk, i, k] * q[e0 + k]
-                qHq += qi * acc
-                rho1 += D.t_G[lk, 0, i] * qi
-                rho2 += D.t_G[lk, 1, i] * qi
-                p0 += D.t_Phi[lk, 0, i] * qi
-                p1 += D.t_Phi[lk, 1, i] * qi
-                p2 += D.t_Phi[lk, 2, i] * qi
-            rho0 = D.l_L[lk] - 0.5 * qHq
-            r0 += A[0, 0] * rho0 + A[0, 1] * rho1 + A[0, 2] * rho2
-            r1 += A[1, 0] * rho0 + A[1, 1] * rho1 + A[1, 2] * rho2
-            r2 += A[2, 0] * rho0 + A[2, 1] * rho1 + A[2, 2] * rho2
-            _cardan_xyz(p0, p1, p2, R, T)
-            _matmul3(A, R, tmp)
-            _copy_mat(tmp, A)
-    e = D.ee_off
-    out[0] = r0 + (A[0, 0] * e[0] + A[0, 1] * e[1] + A[0, 2] * e[2])
-    out[1] = r1 + (A[1, 0] * e[0] + A[1, 1] * e[1] + A[1, 2] * e[2])
-    out[2] = r2 + (A[2, 0] * e[0] + A[2, 1] * e[1] + A[2, 2] * e[2])
-
-
-def end_effector(q, D):
-    """End-effector position (world) at q (positions only): end_effector_series of one state (a
-    kernel of its own would cost its cold compile, issue 17)."""
-    return end_effector_series(np.ascontiguousarray(q, dtype=float)[None, :], D)[0]
-
-
-@njit(cache=True)
-def end_effector_series(Q, D):
-    """End-effector positions (n, 3) for the rows of Q (n, n_q)."""
-    out = np.empty((Q.shape[0], 3))
-    S = np.empty((4, 3, 3))
-    for i in range(Q.shape[0]):
-        _end_effector_into(Q[i], D, S, out[i])
-    return out
-
-
-@internal
-def _rigid_gravity_workspace(D):
-    """Scratch of _rigid_gravity_torques_into: joint positions, axes, body moments and masses, frames."""
-    nj = D.nj
-    return (np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj + 1, 3)), np.zeros(nj + 1), np.zeros((3, 3, 3)))
-
-
-# inlined into its one caller, model.gravity_torques_series (one LLVM module less, issue 17)
-@njit(cache=True, inline="always")
-def _rigid_gravity_torques_into(q_joint, D, W, tau):
-    """Joint torques tau (nj,) holding the rigid, undeformed robot at q_joint against gravity:
-    tau_j = -u_j . sum_{b outboard of j} (r_b - p_j) x m_b g (straight links: mass at mid-length),
-    with the scratch W of _rigid_gravity_workspace (model.gravity_torques_series calls it per pose)."""
-    nj = D.nj
-    # joint positions/axes and body COG moments, walking the rigid chain
-    pj, uj, mr, mm, S = W
-    for b in range(nj + 1):     # mr: sum m r of the bodies of joint j (index nj: payload)
-        mm[b] = 0.0
-        for k in range(3):
-            mr[b, k] = 0.0
-    A, tmp, R = S[0], S[1], S[2]
-    _set_identity3(A)
-    r0 = r1 = r2 = 0.0
-    for j in range(nj):
-        off = D.j_off[j]
-        r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
-        r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
-        r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
-        _matmul3(A, D.j_R[j], tmp)
-        _copy_mat(tmp, A)
-        _matvec(A, D.j_axis[j], uj[j])
-        pj[j, 0], pj[j, 1], pj[j, 2] = r0, r1, r2
-        _rot_axis_into(D.j_axis[j], q_joint[j], R)
-        _matmul3(A, R, tmp)
-        _copy_mat(tmp, A)
-        hc = D.h_c[j]
-        hm = D.h_m[j]
-        mm[j] += hm
-        mr[j, 0] += hm * (r0 + (A[0, 0] * hc[0] + A[0, 1] * hc[1] + A[0, 2] * hc[2]))
-        mr[j, 1] += hm * (r1 + (A[1, 0] * hc[0] + A[1, 1] * hc[1] + A[1, 2] * hc[2]))
-        mr[j, 2] += hm * (r2 + (A[2, 0] * hc[0] + A[2, 1] * hc[1] + A[2, 2] * hc[2]))
-        lk = D.j_link[j]
-        if lk >= 0:
-            off = D.l_off[lk]
-            r0 += A[0, 0] * off[0] + A[0, 1] * off[1] + A[0, 2] * off[2]
-            r1 += A[1, 0] * off[0] + A[1, 1] * off[1] + A[1, 2] * off[2]
-            r2 += A[2, 0] * off[0] + A[2, 1] * off[1] + A[2, 2] * off[2]
-            mL = 0.0
-            for k in range(D.l_np[lk]):
-                mL += D.l_m[lk, k]
-            L = D.l_L[lk]
-            mm[j] += mL
-            mr[j, 0] += mL * (r0 + 0.5 * L * A[0, 0])
-            mr[j, 1] += mL * (r1 + 0.5 * L * A[1, 0])
-            mr[j, 2] += mL * (r2 + 0.5 * L * A[2, 0])
-            r0 += L * A[0, 0]
-            r1 += L * A[1, 0]
-            r2 += L * A[2, 0]
-    pc = D.p_c
-    mm[nj] = D.p_m
-    mr[nj, 0] = D.p_m * (r0 + (A[0, 0] * pc[0] + A[0, 1] * pc[1] + A[0, 2] * pc[2]))
-    mr[nj, 1] = D.p_m * (r1 + (A[1, 0] * pc[0] + A[1, 1] * pc[1] + A[1, 2] * pc[2]))
-    mr[nj, 2] = D.p_m * (r2 + (A[2, 0] * pc[0] + A[2, 1] * pc[1] + A[2, 2] * pc[2]))
-    g = D.g
-    for j in range(nj):
-        M = 0.0
-        s0 = s1 = s2 = 0.0
-        for b in range(j, nj + 1):
-            M += mm[b]
-            s0 += mr[b, 0]
-            s1 += mr[b, 1]
-            s2 += mr[b, 2]
-        c0 = s0 - M * pj[j, 0]
-        c1 = s1 - M * pj[j, 1]
-        c2 = s2 - M * pj[j, 2]
-        # tau_j = -u . (c x g)
-        cx = c1 * g[2] - c2 * g[1]
-        cy = c2 * g[0] - c0 * g[2]
-        cz = c0 * g[1] - c1 * g[0]
-        tau[j] = -(uj[j, 0] * cx + uj[j, 1] * cy + uj[j, 2] * cz)
 
 
 @njit(cache=True)

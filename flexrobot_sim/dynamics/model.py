@@ -26,15 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .end_effector import end_effector, end_effector_series
 from .gearbox import gear_torque
 from .jit import internal
-from .kinematics import (
-    _rigid_gravity_torques_into,
-    _rigid_gravity_workspace,
-    chain,
-    end_effector,
-    end_effector_series,
-)
+from .kinematics import chain
 from .link import LinkTables, build_link_tables
 
 # Model data glossary (issue 15): every ModelData field, (symbol, meaning, unit, paper equation or
@@ -321,20 +316,3 @@ def energy(q, dq, D):
     dqm = q[:nj] - q[nj:2 * nj]
     V = -float(c.m @ (c.r @ D.g)) + 0.5 * float(qe @ D.K_el @ qe) + 0.5 * float(np.sum(D.c * dqm * dqm))
     return T, V
-
-
-def gravity_torques(q_joint, D):
-    """Joint torques (nj,) holding the rigid, undeformed robot at q_joint against gravity
-    (gravity_torques_series of one pose)."""
-    return gravity_torques_series(np.ascontiguousarray(q_joint, dtype=float)[None, :], D)[0]
-
-
-@njit(cache=True)
-def gravity_torques_series(Qj, D):
-    """Rigid gravity torques (n, nj) along Qj (n, nj): per pose tau_j = -u_j . sum_{b outboard of j}
-    (r_b - p_j) x m_b g (straight links: mass at mid-length; kinematics._rigid_gravity_torques_into)."""
-    out = np.empty_like(Qj)
-    W = _rigid_gravity_workspace(D)
-    for i in range(Qj.shape[0]):
-        _rigid_gravity_torques_into(Qj[i], D, W, out[i])
-    return out

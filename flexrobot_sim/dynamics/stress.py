@@ -71,16 +71,24 @@ def _root_loads_one(q, v, acc, D, P, K, F, Mo, out):
 
 @njit(cache=True)
 def root_loads_series(Q, V, ACC, D):
-    """Section loads (n, n_links, 6) at every link root for the samples (Q, V, ACC) (n, n_q)."""
+    """Section loads (n, n_links, 6) at every link root for the samples (Q, V, ACC) (n, n_q), and
+    the end-effector pose the same walk passes by: position (n, 3) [m] and frame (n, 3, 3) (as
+    end_effector.end_effector_pose_series; a simulation takes its actual path from here)."""
     n = Q.shape[0]
     nl = D.l_L.size
     out = np.zeros((n, nl, 6))
+    ee_r = np.empty((n, 3))
+    ee_A = np.empty((n, 3, 3))
     P, K = _chain_workspace(D, False)        # one workspace for the whole series
     F = np.zeros((nl, 3))
     Mo = np.zeros((nl, 3))
     for i in range(n):
         _root_loads_one(Q[i], V[i], ACC[i], D, P, K, F, Mo, out[i])
-    return out
+        for a in range(3):
+            ee_r[i, a] = P.ee_r[a]
+            for b in range(3):
+                ee_A[i, a, b] = P.ee_A[a, b]
+    return out, ee_r, ee_A
 
 
 def axial_extension(model, q, v, acc, link: int) -> float:
