@@ -24,10 +24,11 @@ from collections.abc import Callable
 import numpy as np
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
-# on this 2-core machine with little else running, after the issue-17 cuts (2026-12-18: direct
-# 46.4 s, recursive 30.0 s, model functions 8.0 s, fatigue 9.0 s; README, Performance), rounded up.
-_COLD_S = {"direct dynamics": 50.0, "recursive dynamics": 35.0, "prescribed joints": 1.0,
-           "model functions": 10.0, "fatigue kernels": 10.0}
+# on this 2-core machine with little else running (2026-12-18, after the one walk per model of the
+# robot: direct 42 s, recursive 36 s with the recursion's accelerations, model functions 3-4 s,
+# fatigue 9.6 s; README, Performance), rounded up.
+_COLD_S = {"direct dynamics": 45.0, "recursive dynamics": 40.0, "prescribed joints": 1.0,
+           "model functions": 5.0, "fatigue kernels": 10.0}
 
 
 def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -> dict:
@@ -62,7 +63,9 @@ def _direct() -> None:
 
 def _recursive() -> None:
     """The recursive stepper alone, on the Simulator's own arrays (two steps from rest): the rest of
-    a simulation's path is the direct group's, which may be compiling in parallel."""
+    a simulation's path is the direct group's, which may be compiling in parallel; then the
+    recursion's single-state accelerations (generalized_forces + subsystem_solve)."""
+    from .dynamics import subsystem_dynamics
     from .dynamics.solver_interface import Reference, StepState
     from .simulate import Simulator
 
@@ -72,6 +75,7 @@ def _recursive() -> None:
     des = np.zeros((2, D.nj))
     ref = Reference(q_d=des, dq_d=des, ddq_d=des, tau_ff=des, prescribed=sim.presc)
     sim._stepper()(D, StepState(q=z, v=z, a=z, acc=z), ref, sim.gains.controller(), sim.tangent, sim.settings)
+    subsystem_dynamics.accelerations(np.full(D.n, 1e-3), np.full(D.n, 1e-2), np.zeros(D.nj), D)
 
 
 def _prescribed() -> None:
@@ -80,7 +84,7 @@ def _prescribed() -> None:
 
 
 def _model_functions() -> None:
-    from .dynamics import stress, subsystem_dynamics
+    from .dynamics import stress
     from .dynamics.end_effector import end_effector_pose_series
     from .dynamics.model import build_model, energy
     from .dynamics.rigid_robot import gravity_torques, rigid_end_effector_pose_series
@@ -93,7 +97,6 @@ def _model_functions() -> None:
     energy(q, dq, D)
     m.accelerations(q, dq, tau)
     gravity_torques(q[:D.nj].copy(), D)
-    subsystem_dynamics.accelerations(q, dq, tau, D)
     stress.axial_extension(m, q, dq, dq, 0)
     from .dynamics.kinematics import body_accelerations
 
@@ -219,11 +222,12 @@ def _run_groups(numbers: list[int], out) -> None:
 
 
 # The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
-# simulation shares) against the fatigue kernels, the recursive stepper and the model's other entry
-# points (Python over the direct group's kernels, which the first half has cached by then; the
-# fatigue kernels first, so that the recursive group's simulator finds the gravity series cached
-# too): 39.4 s against 8.3 + 29.5 + 9.8 s, cold, make setup on 2026-12-18.
-_HALVES = ([1], [5, 2, 4])
+# simulation shares) and the model's other entry points (Python over the direct group's kernels,
+# cached by then, and body_accelerations) against the fatigue kernels and the recursion (the
+# fatigue kernels first, so that the recursive group's simulator finds the gravity series cached):
+# 42.2 + 3.3 s against 9.6 + 31.2 + 4.7 s (cold_start_bench, 2026-12-18, the groups as they were
+# then: the recursion's accelerations moved from the model functions to the recursive group).
+_HALVES = ([1, 4], [5, 2])
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:
