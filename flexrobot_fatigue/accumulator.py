@@ -12,8 +12,11 @@ counting, Tresca, Haigh, Woehler and Miner per plane, so no (planes x samples) a
 _periodic_planes is the same counting for one period closed on itself (periodic.py).
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from flexrobot_common.errors import UserError
 
@@ -80,7 +83,7 @@ def _push(st, rg, ns, v, D, C, U, sigma_W, M, R_m, k, N_D, haigh, miner, floor):
 
 
 _BLOCK = 512    # samples per reversal-detection block (the buffer stays in L1 cache)
-_PARALLEL_MIN = 200_000   # plane-samples per chunk from which threads pay off
+_PARALLEL_MIN = 200_000   # plane-samples per chunk from which threads pay off (_feed_threads)
 
 
 
@@ -134,32 +137,37 @@ def _feed_plane(sigma, tau, ap, bp, st, rg, buf, i, ns, prev, d, D, C, U, fresh,
     return i, ns, prev, d, D, C, U
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def _feed_parallel(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
-                   fresh, sigma_W, M, R_m, k, N_D, haigh, miner):
-    """All planes over a chunk from pos, one thread per plane (planes are independent)."""
-    floor = lowest_endurance_amplitude(sigma_W, M, haigh)
-    n = sigma.shape[0]
-    for p in prange(a.shape[0]):
-        if pos[p] < n:
-            pos[p], nstack[p], pending[p], direction[p], damage[p], cycles[p], util[p] = _feed_plane(
-                sigma, tau, a[p], b[p], stacks[p], ranges[p], np.empty(_BLOCK), pos[p], nstack[p], pending[p],
-                direction[p], damage[p], cycles[p], util[p], fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
-
-
-@njit(cache=True, error_model="numpy")
-def _feed_serial(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
-                 fresh, sigma_W, M, R_m, k, N_D, haigh, miner):
-    """All planes over a small chunk from pos in this thread (a parallel region costs more than
-    it saves), with one reversal buffer."""
+# nogil: threads run disjoint plane ranges at once (_feed_threads); one kernel for both paths,
+# where numba's parallel=True variant cost ~4 s of cold compile for the same loop (issue 17)
+@njit(cache=True, error_model="numpy", nogil=True)
+def _feed_planes(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, damage, cycles, util, pos,
+                 fresh, p0, p1, sigma_W, M, R_m, k, N_D, haigh, miner):
+    """Planes p0 .. p1 - 1 over a chunk from pos, with one reversal buffer (planes are independent)."""
     floor = lowest_endurance_amplitude(sigma_W, M, haigh)
     n = sigma.shape[0]
     buf = np.empty(_BLOCK)
-    for p in range(a.shape[0]):
+    for p in range(p0, p1):
         if pos[p] < n:
             pos[p], nstack[p], pending[p], direction[p], damage[p], cycles[p], util[p] = _feed_plane(
                 sigma, tau, a[p], b[p], stacks[p], ranges[p], buf, pos[p], nstack[p], pending[p], direction[p],
                 damage[p], cycles[p], util[p], fresh, sigma_W, M, R_m, k, N_D, haigh, miner, floor)
+
+
+_pool: ThreadPoolExecutor | None = None
+
+
+def _feed_threads(args_before, args_after, n_planes: int) -> None:
+    """_feed_planes over the planes split in one contiguous range per core, each in a thread of a
+    process-wide pool (the kernel releases the GIL)."""
+    global _pool
+    workers = min(os.cpu_count() or 1, n_planes)
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="flexrobot-planes")
+    bounds = np.linspace(0, n_planes, workers + 1).round().astype(np.int64)
+    jobs = [_pool.submit(_feed_planes, *args_before, int(p0), int(p1), *args_after)
+            for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True) if p1 > p0]
+    for job in jobs:
+        job.result()
 
 
 @njit(cache=True, error_model="numpy")
@@ -330,10 +338,15 @@ class DamageAccumulator:
         check_times(t, self.t_last_s)
         pos = np.zeros(self._a.shape[0], dtype=np.int64)
         fresh = self.n_samples == 0
-        kernel = _feed_parallel if n * self._a.shape[0] >= _PARALLEL_MIN else _feed_serial
+        P = self._a.shape[0]
+        threads = n * P >= _PARALLEL_MIN and P > 1 and (os.cpu_count() or 1) > 1
         while True:
-            kernel(sigma, tau, self._a, self._b, self._stacks, self._ranges, self._nstack, self._pending,
-                   self._direction, self._damage, self._cycles, self._util, pos, fresh, *self._params())
+            before = (sigma, tau, self._a, self._b, self._stacks, self._ranges, self._nstack, self._pending,
+                      self._direction, self._damage, self._cycles, self._util, pos, fresh)
+            if threads:
+                _feed_threads(before, self._params(), P)
+            else:
+                _feed_planes(*before, 0, P, *self._params())
             if np.all(pos >= n):
                 break
             self._grow()

@@ -7,7 +7,7 @@ signatures, so every argument type is exactly what a simulation passes:
 
   direct and recursive dynamics (integrator, static start, feed-forward, end effector, root loads),
   prescribed joints, the model's other entry points (energy, accelerations, gravity torques), and
-  the fatigue kernels (serial and parallel accumulator, batch rainflow, Haigh, Woehler).
+  the fatigue kernels (the accumulator's feed and result, batch rainflow, Haigh, Woehler).
 
 The kernels take no layout-dependent types (ModelData holds the robot as arrays of fixed rank,
 so one compiled signature serves 1..N links, any shape-function count and any joint kinds:
@@ -25,10 +25,10 @@ import numpy as np
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
 # on this 2-core machine with little else running (2026-12-18, after the one walk per model of the
-# robot: direct 42 s, recursive 36 s with the recursion's accelerations, model functions 3-4 s,
-# fatigue 9.6 s; README, Performance), rounded up.
+# robot and the threaded accumulator: direct 41-44 s, recursive 34-35 s with the recursion's
+# accelerations, model functions 3 s, fatigue 5 s; README, Performance), rounded up.
 _COLD_S = {"direct dynamics": 45.0, "recursive dynamics": 40.0, "prescribed joints": 1.0,
-           "model functions": 5.0, "fatigue kernels": 10.0}
+           "model functions": 5.0, "fatigue kernels": 6.0}
 
 
 def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -> dict:
@@ -58,7 +58,19 @@ def _simulate(robot) -> None:
 
 
 def _direct() -> None:
-    _simulate(_chain(1, dynamics="direct"))
+    """A simulation, then the end-effector poses: Python over its series kernels (the root loads'
+    walk and the rigid walk), here so that no other group waits for them."""
+    from .dynamics.end_effector import end_effector_pose_series
+    from .dynamics.model import build_model
+    from .dynamics.rigid_robot import rigid_end_effector_pose_series
+
+    robot = _chain(1, dynamics="direct")
+    _simulate(robot)
+    m = build_model(robot)
+    q = np.full(m.n, 1e-3)
+    m.end_effector(q)
+    end_effector_pose_series(q[None, :], m.data)
+    rigid_end_effector_pose_series(q[None, :m.nj], m.data)
 
 
 def _recursive() -> None:
@@ -85,9 +97,8 @@ def _prescribed() -> None:
 
 def _model_functions() -> None:
     from .dynamics import stress
-    from .dynamics.end_effector import end_effector_pose_series
     from .dynamics.model import build_model, energy
-    from .dynamics.rigid_robot import gravity_torques, rigid_end_effector_pose_series
+    from .dynamics.rigid_robot import gravity_torques
 
     m = build_model(_chain(2, dynamics="auto"))
     D = m.data
@@ -101,11 +112,6 @@ def _model_functions() -> None:
     from .dynamics.kinematics import body_accelerations
 
     body_accelerations(q, dq, dq, D)
-    # last: Python over the direct group's series kernels, which the other process may still be
-    # compiling when this group starts (the end-effector poses of the root loads and the rigid walk)
-    m.end_effector(q)
-    end_effector_pose_series(q[None, :], D)
-    rigid_end_effector_pose_series(q[None, :D.nj], D)
 
 
 def _fatigue() -> None:
@@ -113,12 +119,7 @@ def _fatigue() -> None:
     from flexrobot_fatigue.material import load_materials
 
     mat = next(iter(load_materials().values()))
-    accumulator.load_kernels(mat)                       # the serial feed and result()
-    n = accumulator._PARALLEL_MIN                       # one plane: the parallel feed from this size
-    t = np.arange(n, dtype=float) * 1e-3
-    acc = accumulator.DamageAccumulator(mat, angles_deg=[0.0], haigh="goodman", miner="elementary")
-    acc.feed(t, 1e8 * np.sin(t * 50.0), np.zeros(n))
-    acc.result()
+    accumulator.load_kernels(mat)           # feed() (one kernel, in this thread or in threads) and result()
     x = 1e8 * np.sin(np.arange(20.0))
     rainflow.extract_cycles(x)
     haigh.endurance_amplitude(x, mat, haigh.HAIGH_METHODS[0])
@@ -222,12 +223,12 @@ def _run_groups(numbers: list[int], out) -> None:
 
 
 # The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
-# simulation shares) and the model's other entry points (Python over the direct group's kernels,
-# cached by then, and body_accelerations) against the fatigue kernels and the recursion (the
-# fatigue kernels first, so that the recursive group's simulator finds the gravity series cached):
-# 42.2 + 3.3 s against 9.6 + 31.2 + 4.7 s (cold_start_bench, 2026-12-18, the groups as they were
-# then: the recursion's accelerations moved from the model functions to the recursive group).
-_HALVES = ([1, 4], [5, 2])
+# simulation shares) against the fatigue kernels, the recursion and the model's other entry points
+# (Python over kernels the direct group compiles first, mass_and_rhs, chain and the rigid walk,
+# and body_accelerations over its chain walk; the fatigue kernels first, so that the recursive
+# group's simulator finds the rigid walk cached too): 40.5-44.1 s against 5.0-5.4 + 33.8-35.3 +
+# 2.9 s (python -m flexrobot_sim.kernels, fresh cache, 2026-12-18).
+_HALVES = ([1], [5, 2, 4])
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexrobot_common.errors import UserError
+from flexrobot_fatigue import accumulator
 from flexrobot_fatigue.accumulator import DamageAccumulator, analyse_point
 from flexrobot_fatigue.material import get_material
 from flexrobot_fatigue.miner import miner_damage
@@ -131,3 +132,25 @@ def test_feed_errors():
         DamageAccumulator.from_state(state)
     with pytest.raises(UserError, match="version"):
         DamageAccumulator.from_state({"version": 99})
+
+
+def test_threaded_feed_is_the_single_thread_feed():
+    """A chunk of many plane-samples runs its planes in threads (accumulator._feed_threads); the
+    result is that of the same history fed in small chunks in this thread, bit for bit, also when
+    the stacks grow inside the chunk (a converging spiral keeps every reversal in the residue)."""
+    k = np.arange(6001)
+    spiral = (-1.0) ** k * (1e9 - k * 1e5)
+    rng = np.random.default_rng(5)
+    for sigma in (200e6 * rng.uniform(-1, 1, k.size), spiral):
+        tau = 0.3 * sigma[::-1].copy()
+        t = k * 1e-3
+        angles = np.arange(0.0, 180.0, 2.5)                    # 72 planes: 6001 x 72 >= _PARALLEL_MIN
+        assert k.size * angles.size >= accumulator._PARALLEL_MIN > 500 * angles.size
+        whole = DamageAccumulator(S355, angles_deg=angles, miner="elementary")
+        whole.feed(t, sigma, tau)
+        assert accumulator._pool is not None                   # the threads ran
+        parts = DamageAccumulator(S355, angles_deg=angles, miner="elementary")
+        for a in range(0, k.size, 500):
+            parts.feed(t[a:a + 500], sigma[a:a + 500], tau[a:a + 500])
+        assert whole.to_state() == parts.to_state()
+        np.testing.assert_array_equal(whole.result().damage_per_plane, parts.result().damage_per_plane)
