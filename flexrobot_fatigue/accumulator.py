@@ -12,10 +12,10 @@ counting, Tresca, Haigh, Woehler and Miner per plane, so no (planes x samples) a
 _periodic_planes is the same counting for one period closed on itself (periodic.py).
 """
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from numba import config as numba_config
 from numba import njit
 
 from flexrobot_common.errors import UserError
@@ -156,13 +156,19 @@ def _feed_planes(sigma, tau, a, b, stacks, ranges, nstack, pending, direction, d
 _pool: ThreadPoolExecutor | None = None
 
 
+def _threads() -> int:
+    """Threads for the planes: NUMBA_NUM_THREADS (default: the cores; the study's pool workers set 1),
+    as numba's own parallel regions would use."""
+    return max(1, int(numba_config.NUMBA_NUM_THREADS))
+
+
 def _feed_threads(args_before, args_after, n_planes: int) -> None:
-    """_feed_planes over the planes split in one contiguous range per core, each in a thread of a
+    """_feed_planes over the planes split in one contiguous range per thread, each in a thread of a
     process-wide pool (the kernel releases the GIL)."""
     global _pool
-    workers = min(os.cpu_count() or 1, n_planes)
+    workers = min(_threads(), n_planes)
     if _pool is None:
-        _pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="flexrobot-planes")
+        _pool = ThreadPoolExecutor(max_workers=_threads(), thread_name_prefix="flexrobot-planes")
     bounds = np.linspace(0, n_planes, workers + 1).round().astype(np.int64)
     jobs = [_pool.submit(_feed_planes, *args_before, int(p0), int(p1), *args_after)
             for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True) if p1 > p0]
@@ -339,7 +345,7 @@ class DamageAccumulator:
         pos = np.zeros(self._a.shape[0], dtype=np.int64)
         fresh = self.n_samples == 0
         P = self._a.shape[0]
-        threads = n * P >= _PARALLEL_MIN and P > 1 and (os.cpu_count() or 1) > 1
+        threads = n * P >= _PARALLEL_MIN and P > 1 and _threads() > 1
         while True:
             before = (sigma, tau, self._a, self._b, self._stacks, self._ranges, self._nstack, self._pending,
                       self._direction, self._damage, self._cycles, self._util, pos, fresh)

@@ -134,10 +134,15 @@ def test_feed_errors():
         DamageAccumulator.from_state({"version": 99})
 
 
-def test_threaded_feed_is_the_single_thread_feed():
-    """A chunk of many plane-samples runs its planes in threads (accumulator._feed_threads); the
-    result is that of the same history fed in small chunks in this thread, bit for bit, also when
-    the stacks grow inside the chunk (a converging spiral keeps every reversal in the residue)."""
+def test_threaded_feed_is_the_single_thread_feed(monkeypatch):
+    """A chunk of many plane-samples runs its planes in threads (accumulator._feed_threads, here 3
+    uneven plane ranges); the result is that of the same history fed in small chunks in this
+    thread, bit for bit, also when the stacks grow inside the chunk (a converging spiral keeps every
+    reversal in the residue)."""
+    monkeypatch.setattr(accumulator.numba_config, "NUMBA_NUM_THREADS", 3)
+    ran = []
+    monkeypatch.setattr(accumulator, "_feed_threads",
+                        lambda *a, _run=accumulator._feed_threads: (ran.append(a[2]), _run(*a)))
     k = np.arange(6001)
     spiral = (-1.0) ** k * (1e9 - k * 1e5)
     rng = np.random.default_rng(5)
@@ -148,9 +153,24 @@ def test_threaded_feed_is_the_single_thread_feed():
         assert k.size * angles.size >= accumulator._PARALLEL_MIN > 500 * angles.size
         whole = DamageAccumulator(S355, angles_deg=angles, miner="elementary")
         whole.feed(t, sigma, tau)
-        assert accumulator._pool is not None                   # the threads ran
+        assert ran and ran[-1] == angles.size                  # the threads ran
+        ran.clear()
         parts = DamageAccumulator(S355, angles_deg=angles, miner="elementary")
         for a in range(0, k.size, 500):
             parts.feed(t[a:a + 500], sigma[a:a + 500], tau[a:a + 500])
+        assert not ran                                         # small chunks: this thread
         assert whole.to_state() == parts.to_state()
         np.testing.assert_array_equal(whole.result().damage_per_plane, parts.result().damage_per_plane)
+
+
+def test_one_thread_when_numba_num_threads_is_1(monkeypatch):
+    """The study's pool workers run with NUMBA_NUM_THREADS=1 (the pool is the parallelism): then a
+    large chunk stays in the calling thread."""
+    monkeypatch.setattr(accumulator.numba_config, "NUMBA_NUM_THREADS", 1)
+    ran = []
+    monkeypatch.setattr(accumulator, "_feed_threads", lambda *a: ran.append(a))
+    n = 10_000
+    acc = DamageAccumulator(S355, angles_deg=ANGLES)
+    assert n * ANGLES.size >= accumulator._PARALLEL_MIN
+    acc.feed(np.arange(n) * 1e-3, 1e8 * np.sin(np.arange(n) * 0.1), np.zeros(n))
+    assert ran == [] and acc.n_samples == n and acc.result().cycles > 0
