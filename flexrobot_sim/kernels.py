@@ -17,6 +17,7 @@ whether a cold compile is about to happen (an edited kernel source), so it can s
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from collections.abc import Callable
@@ -213,6 +214,10 @@ def cold_notice(stream=None) -> None:
 def _run_groups(numbers: list[int], out) -> None:
     global _announced
     _announced = True               # these progress lines say it already: no cold_notice
+    # numba's compiler makes millions of short-lived objects; the cyclic garbage collector's passes
+    # over them cost 10-20 % of a group's compile (direct group 46.5 -> 36.8 s, peak RSS 378 ->
+    # 582 MB): off in this short-lived warm-up process, the garbage is freed when it exits
+    gc.disable()
     for i in numbers:
         label, run = GROUPS[i - 1]
         print(f"compiling simulation kernels: {i}/{len(GROUPS)} {label} ...", file=out, flush=True)
