@@ -171,7 +171,7 @@ def _feed_threads(args_before, args_after, n_planes: int) -> None:
         _pool = ThreadPoolExecutor(max_workers=_threads(), thread_name_prefix="flexrobot-planes")
     bounds = np.linspace(0, n_planes, workers + 1).round().astype(np.int64)
     jobs = [_pool.submit(_feed_planes, *args_before, int(p0), int(p1), *args_after)
-            for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True) if p1 > p0]
+            for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True)]
     for job in jobs:
         job.result()
 

@@ -105,7 +105,7 @@ def _vm(x: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 def _joint_rotation(joint_terms, angle: np.ndarray) -> np.ndarray:
     """R_j Rot(a, angle) (F, 3, 3) for F angles: the joint's fixed rotation R_j times the Rodrigues
-    rotation about its unit axis a (kinematics._rot_axis), from the terms (R_j a a^T, R_j (I - a a^T),
+    rotation about its unit axis a (kinematics._rot_axis_into), from the terms (R_j a a^T, R_j (I - a a^T),
     R_j [a]x): one product per joint and frame instead of two."""
     Raa, Rperp, RK = joint_terms
     c, s = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]

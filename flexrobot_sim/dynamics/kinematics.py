@@ -42,21 +42,8 @@ from .jit import internal
 
 
 @njit(cache=True, inline="always")
-def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-@njit(cache=True)
-def _rot_axis(axis, angle):
-    """Rodrigues rotation matrix about the unit vector axis."""
-    R = np.empty((3, 3))
-    _rot_axis_into(axis, angle, R)
-    return R
-
-
-@njit(cache=True, inline="always")
 def _rot_axis_into(axis, angle, R):
-    """_rot_axis written into R (no allocation)."""
+    """Rodrigues rotation matrix about the unit vector axis, written into R (no allocation)."""
     c, s = np.cos(angle), np.sin(angle)
     x, y, z = axis[0], axis[1], axis[2]
     C = 1.0 - c
