@@ -83,45 +83,33 @@ class MarkerSettings:
 
 # --- geometry -----------------------------------------------------------------------------------
 
-# Products written out as sums of elementwise terms, in a fixed order: unlike matmul (BLAS kernels
-# that round differently with the number of rows), the frames of a sample are then the same bits
-# however many frames are computed together (sim_node's chunks and write_run_mcap's whole run agree).
-def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """A v for stacks of 3x3 matrices (..., 3, 3) and vectors (..., 3) (broadcast)."""
-    return A[..., 0] * v[..., None, 0] + A[..., 1] * v[..., None, 1] + A[..., 2] * v[..., None, 2]
+# Every product is numpy's matmul over stacks of small matrices (..., 3, 3) @ (..., 3, k): one call
+# for all frames, and each frame's product is computed on its own (a stack is looped matrix by
+# matrix), so a sample's frame is the same bits however many frames are computed together (sim_node's
+# chunks and write_run_mcap's whole run agree). A product (F, n) @ (n, m) as one 2-D matmul would not
+# be: BLAS blocks its rows differently with F.
+def _rotation_terms(R: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(3, 9): R Rot(a, angle) = T0 + cos(angle) T1 + sin(angle) T2 (Rodrigues), rows T_i flattened,
+    for a fixed rotation R and a unit axis a: T0 = R a a^T, T1 = R (I - a a^T), T2 = R [a]x
+    (kinematics._rot_axis_into)."""
+    a = np.asarray(axis, dtype=float)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    aa = np.outer(a, a)
+    return np.stack([R @ aa, R @ (np.eye(3) - aa), R @ K]).reshape(3, 9)
 
 
-def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A B for stacks of 3x3 matrices (broadcast)."""
-    return (A[..., :, 0, None] * B[..., None, 0, :] + A[..., :, 1, None] * B[..., None, 1, :]
-            + A[..., :, 2, None] * B[..., None, 2, :])
+# Rx, Ry, Rz: the tip rotation R_xyz(Phi q) = Rx(phi0) Ry(phi1) Rz(phi2) (kinematics._cardan_xyz)
+_CARDAN_TERMS = np.stack([_rotation_terms(np.eye(3), e) for e in np.eye(3)])
 
 
-def _vm(x: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """x M for rows x (F, n) and a matrix M (n, m): a sum over the middle axis, which numpy adds
-    term after term in order (no pairwise blocks), whatever F."""
-    return (x[:, :, None] * M[None]).sum(axis=1)
-
-
-def _joint_rotation(joint_terms, angle: np.ndarray) -> np.ndarray:
-    """R_j Rot(a, angle) (F, 3, 3) for F angles: the joint's fixed rotation R_j times the Rodrigues
-    rotation about its unit axis a (kinematics._rot_axis_into), from the terms (R_j a a^T, R_j (I - a a^T),
-    R_j [a]x): one product per joint and frame instead of two."""
-    Raa, Rperp, RK = joint_terms
-    c, s = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
-    return Raa + c * Rperp + s * RK
-
-
-def _cardan_xyz(phi: np.ndarray) -> np.ndarray:
-    """Rx(phi0) Ry(phi1) Rz(phi2), (F, 3, 3) from phi (F, 3) (kinematics._cardan_xyz)."""
-    c, s = np.cos(phi), np.sin(phi)
-    ca, cb, cc = c.T
-    sa, sb, sc = s.T
-    R = np.empty((phi.shape[0], 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cb * cc, -cb * sc, sb
-    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb
-    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb
-    return R
+def _rotations(terms: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(F, k, 3, 3) rotations of k axes (terms (k, 3, 9), as _rotation_terms) at angles (F, k): one
+    product [1, cos, sin] @ terms for all frames and axes."""
+    coef = np.empty(angle.shape + (1, 3))                     # (F, k, 1, 3)
+    coef[..., 0, 0] = 1.0
+    np.cos(angle, out=coef[..., 0, 1])
+    np.sin(angle, out=coef[..., 0, 2])
+    return (coef @ terms).reshape(angle.shape + (3, 3))
 
 
 def _quaternion(R: np.ndarray) -> np.ndarray:
@@ -154,15 +142,14 @@ class ArmFrames:
 
 @dataclass
 class _LinkTerms:
-    """One link's Ritz tables, flattened so that a frame's points take a few matrix products."""
+    """One link's Ritz tables, side by side, so that a frame's points take one product q_e @ M."""
 
     e0: int
     ne: int
     n_pts: int                  # root + slices + tip
     xi: np.ndarray              # (n_pts,) axial station of each point (0 at the root, L at the tip)
-    H: np.ndarray               # (ne, n_pts * ne): q^T H_k q = sum((q @ H).reshape(n_pts, ne) * q)
-    G: np.ndarray               # (ne, n_pts * 2): (v, w) of each point = q @ G
-    Phi: np.ndarray             # (ne, 3) tip rotation angles = q @ Phi
+    M: np.ndarray               # (ne, n_pts * ne + n_pts * 2 + 3): q @ M = (H_k q per point, (v, w) per
+    #                             point, tip angles Phi q), so q^T H_k q = (H_k q) . q
 
 
 class ArmGeometry:
@@ -175,12 +162,13 @@ class ArmGeometry:
         self.point_names = list(point_names)
         self.link_width_m = np.asarray(link_width_m, dtype=float)          # outer size of each section
         self.point_yz3 = np.column_stack([np.zeros(len(self.point_yz)), self.point_yz])
-        eye = np.eye(3)
-        self.joint_terms = []
-        for a, R in zip(np.asarray(D.j_axis, dtype=float), np.asarray(D.j_R, dtype=float), strict=True):
-            K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-            aa = np.outer(a, a)
-            self.joint_terms.append((R @ aa, R @ (eye - aa), R @ K))
+        self.joint_terms = np.stack([_rotation_terms(R, a) for a, R in zip(
+            np.asarray(D.j_axis, dtype=float), np.asarray(D.j_R, dtype=float), strict=True)])   # (nj, 3, 9)
+        # the rigid connectors as centre_line draws them, as pairs of chain nodes (base, then per joint
+        # its housing and, with a link, the link's root and tip; last the end effector): each node
+        # from the previous one, except root -> tip (the elastic link itself)
+        kinds = [k for lk in np.asarray(D.j_link) for k in ("h",) + (("r", "t") if lk >= 0 else ())] + ["e"]
+        self.connectors = np.array([(i, i + 1) for i, k in enumerate(kinds) if k != "t"])
         self.links = []
         for lk in range(D.l_L.size):
             e0, ne, npk = int(D.l_e0[lk]), int(D.l_ne[lk]), int(D.l_np[lk])
@@ -188,8 +176,9 @@ class ArmGeometry:
             H = np.concatenate([np.zeros((1, ne, ne)), D.l_H[lk, :npk, :ne, :ne], D.t_H[lk, None, :ne, :ne]])
             G = np.concatenate([np.zeros((1, 2, ne)), D.l_G[lk, :npk, :, :ne], D.t_G[lk, None, :, :ne]])
             xi = np.concatenate([[0.0], D.l_xi[lk, :npk], [D.l_L[lk]]])
-            self.links.append(_LinkTerms(e0, ne, npk + 2, xi, H.transpose(1, 0, 2).reshape(ne, -1),
-                                         G.transpose(2, 0, 1).reshape(ne, -1), D.t_Phi[lk, :, :ne].T.copy()))
+            M = np.concatenate([H.transpose(1, 0, 2).reshape(ne, -1), G.transpose(2, 0, 1).reshape(ne, -1),
+                                D.t_Phi[lk, :, :ne].T], axis=1)
+            self.links.append(_LinkTerms(e0, ne, npk + 2, xi, M))
 
     @classmethod
     def of(cls, robot, model) -> ArmGeometry:
@@ -212,52 +201,45 @@ class ArmGeometry:
         q_A = np.atleast_2d(np.asarray(q_A, dtype=float))
         F, nj = q_A.shape
         q_e = np.asarray(q_e, dtype=float).reshape(F, -1)
+        R_joint = _rotations(self.joint_terms, q_A)          # (F, nj, 3, 3): R_j Rot(a_j, q_j), all joints
         r = np.zeros((F, 3))
-        A = np.broadcast_to(np.eye(3), (F, 3, 3))
+        A = None                                    # the base frame: identity
         nodes = [r]                                 # base, then housing, root, tip, ... in chain order
-        kinds = []                                  # per node after the base: "h" housing, "r" root, "t" tip
         hous = np.empty((F, nj, 3))
         hA = np.empty((F, nj, 3, 3))
         links = []
-        roots = [None] * D.l_L.size
+        root_r = np.empty((F, D.l_L.size, 3))
+        root_A = np.empty((F, D.l_L.size, 3, 3))
         for j in range(nj):
-            r = r + _mv(A, D.j_off[j])
-            A = _mm(A, _joint_rotation(self.joint_terms[j], q_A[:, j]))
-            hous[:, j] = r + _mv(A, D.h_c[j])
+            r = r + (D.j_off[j] if A is None else A @ D.j_off[j])
+            A = R_joint[:, j] if A is None else A @ R_joint[:, j]
+            hous[:, j] = r + A @ D.h_c[j]
             hA[:, j] = A
             nodes.append(hous[:, j])
-            kinds.append("h")
             lk = int(D.j_link[j])
             if lk < 0:
                 continue
             t = self.links[lk]
-            r = r + _mv(A, D.l_off[lk])
-            roots[lk] = (r, A)
+            r = r + A @ D.l_off[lk]
+            root_r[:, lk], root_A[:, lk] = r, A
             qe = q_e[:, t.e0:t.e0 + t.ne]
-            qHq = (_vm(qe, t.H).reshape(F, t.n_pts, t.ne) * qe[:, None, :]).sum(axis=2)
+            lin = (qe[:, None, :] @ t.M)[:, 0]                                # (F, M columns)
+            n_h = t.n_pts * t.ne
+            qHq = (lin[:, :n_h].reshape(F, t.n_pts, t.ne) @ qe[:, :, None])[..., 0]
             rho = np.empty((F, t.n_pts, 3))
             rho[:, :, 0] = t.xi - 0.5 * qHq
-            rho[:, :, 1:] = _vm(qe, t.G).reshape(F, t.n_pts, 2)
-            pts = r[:, None, :] + _mv(A[:, None], rho)
+            rho[:, :, 1:] = lin[:, n_h:n_h + 2 * t.n_pts].reshape(F, t.n_pts, 2)
+            pts = r[:, None, :] + rho @ A.transpose(0, 2, 1)
             links.append(pts)
             nodes += [r, pts[:, -1]]
-            kinds += ["r", "t"]
-            A = _mm(A, _cardan_xyz(_vm(qe, t.Phi)))
+            C = _rotations(_CARDAN_TERMS, lin[:, n_h + 2 * t.n_pts:])             # (F, 3, 3, 3): Rx, Ry, Rz
+            A = A @ C[:, 0] @ C[:, 1] @ C[:, 2]
             r = pts[:, -1]
-        payload = r + _mv(A, D.p_c)
-        ee = r + _mv(A, D.ee_off)
+        payload = r + A @ D.p_c
+        ee = r + A @ D.ee_off
         nodes.append(ee)
-        # connectors as centre_line draws them: each node from the previous one, except root -> tip
-        # (the elastic link itself)
-        chain_pts = np.stack(nodes, axis=1)                                   # (F, n_nodes, 3)
-        keep = [i for i, k in enumerate(kinds + ["e"]) if k != "t"]
-        segments = np.stack([chain_pts[:, keep], chain_pts[:, [i + 1 for i in keep]]], axis=2)
-        if self.point_link.size:
-            rr = np.stack([roots[lk][0] for lk in range(len(roots))], axis=1)[:, self.point_link]
-            RA = np.stack([roots[lk][1] for lk in range(len(roots))], axis=1)[:, self.point_link]
-            points = rr + _mv(RA, self.point_yz3)
-        else:
-            points = np.zeros((F, 0, 3))
+        segments = np.stack(nodes, axis=1)[:, self.connectors]              # (F, k, 2, 3)
+        points = root_r[:, self.point_link] + (root_A[:, self.point_link] @ self.point_yz3[:, :, None])[..., 0]
         return ArmFrames(links, hous, _quaternion(hA), payload, ee, segments, points)
 
 
@@ -485,8 +467,8 @@ class MarkerStream:
             self.path_des, self.path_act = np.repeat(des[:1], N, axis=0), np.repeat(act[:1], N, axis=0)
         hist_d = np.concatenate([self.path_des, des])
         hist_a = np.concatenate([self.path_act, act])
-        win_d = np.lib.stride_tricks.sliding_window_view(hist_d, (N, 3))[1:, 0]   # (F, N, 3)
-        win_a = np.lib.stride_tricks.sliding_window_view(hist_a, (N, 3))[1:, 0]
+        window = np.arange(1, N + 1) + np.arange(idx.size)[:, None]             # frame f: rows f+1 .. f+N
+        win_d, win_a = hist_d[window], hist_a[window]                             # (F, N, 3)
         self.path_des, self.path_act = hist_d[-N:], hist_a[-N:]
         fr = self.geom.frames(q_A, self.settings.exaggeration * q_e)
         if self.template is None:
@@ -499,8 +481,7 @@ class MarkerStream:
         for pts in fr.links:
             cols += [ident, pts.reshape(F, -1)]
         cols += [ident, fr.segments.reshape(F, -1)]
-        for j in range(fr.housings.shape[1]):
-            cols.append(np.concatenate([fr.housings[:, j], fr.housing_quat[:, j]], axis=1))
+        cols.append(np.concatenate([fr.housings, fr.housing_quat], axis=2).reshape(F, -1))   # one pose each
         cols.append(np.concatenate([fr.payload, ident[:, 3:]], axis=1))
         cols += [ident, win_d.reshape(F, -1), ident, win_a.reshape(F, -1)]
         if fr.points.shape[1]:
