@@ -198,13 +198,18 @@ def cold_groups() -> list[str]:
 _announced = False
 
 
-def cold_notice(stream=None) -> None:
+def cold_notice(stream=None, *, dynamics: str | None = None) -> None:
     """Print once "compiling simulation kernels (once, about N s)" when a simulation is about to
-    compile its kernels (cold cache), so that the wait is explained before it starts."""
+    compile its kernels (cold cache), so that the wait is explained before it starts. dynamics
+    ("direct" or "recursive", the simulation's forward dynamics): N counts only the groups it
+    compiles (every simulation the direct group's walks; the recursive stepper only for the
+    recursion); None: every cold group."""
     global _announced
     if _announced:
         return
     cold = cold_groups()
+    if dynamics == "direct":
+        cold = [g for g in cold if g != "recursive dynamics"]
     if cold:
         _announced = True
         eta = sum(_COLD_S[g] for g in cold)

@@ -38,7 +38,7 @@ from .dynamics.model import build_model, mass_and_rhs
 from .dynamics.rigid_robot import gravity_torques, rigid_end_effector_pose_series
 from .dynamics.solver_interface import GenAlphaSettings, Reference, StepState, Tangent
 from .dynamics.stress import LOAD_NAMES, root_loads_series, stresses
-from .dynamics.subsystem_dynamics import select_forward_dynamics
+from .dynamics.subsystem_dynamics import resolved_dynamics, select_forward_dynamics
 from .kernels import cold_notice
 
 
@@ -99,7 +99,8 @@ class Simulator:
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"rate_hz = {rate_hz!r} must be a positive number")
         self.settle_tol_m = _criteria.check_settle_tol(settle_tol_m, "settle_tol_m")
-        cold_notice()           # a cold numba cache (edited kernel source): say so before compiling
+        # a cold numba cache (edited kernel source): say so before compiling
+        cold_notice(dynamics=resolved_dynamics(robot.sim.dynamics, len(robot.links)))
         self.robot = robot
         try:
             self.model = build_model(robot)

@@ -7,6 +7,7 @@ type depended on the layout (an array rank, a dtype, a non-contiguous view, a tu
 add one here.  The cold-cache notice is checked on an empty NUMBA_CACHE_DIR without compiling."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -117,6 +118,18 @@ def test_cold_cache_is_announced_once_before_compiling(tmp_path):
     lines = [s for s in p.stderr.splitlines() if s.startswith("compiling simulation kernels")]
     assert len(lines) == 1 and "(once, about" in lines[0], p.stderr
     assert not list(tmp_path.rglob("*.nbc"))          # the check compiled nothing
+
+
+def test_cold_notice_counts_only_what_the_simulation_compiles(tmp_path):
+    """A direct-dynamics simulation never compiles the recursive stepper: its estimate leaves it out."""
+    code = ("import re, sys; from flexrobot_sim import kernels; "
+            "kernels.cold_notice(sys.stdout, dynamics='direct'); kernels._announced = False; "
+            "kernels.cold_notice(sys.stdout, dynamics='recursive')")
+    p = _python(code, str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    direct, recursive = (float(m) for m in re.findall(r"about (\d+) s", p.stdout))
+    assert direct == kernels._COLD_S["direct dynamics"]
+    assert recursive == direct + kernels._COLD_S["recursive dynamics"]
 
 
 def test_warm_cache_is_not_announced(warm):

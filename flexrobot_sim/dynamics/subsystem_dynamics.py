@@ -717,14 +717,21 @@ class ForwardDynamics:
     genalpha_run: object
 
 
+def resolved_dynamics(choice: str, n_links: int) -> str:
+    """"direct" or "recursive" for simulation.dynamics = choice ("auto": the recursion from
+    CROSSOVER_LINKS elastic links on)."""
+    if choice not in CHOICES:
+        raise UserError(f"simulation.dynamics = {choice!r} is not one of {', '.join(CHOICES)}")
+    if choice == "auto":
+        return "recursive" if n_links >= CROSSOVER_LINKS else "direct"
+    return choice
+
+
 def select_forward_dynamics(model, choice: str = "auto") -> ForwardDynamics:
     """The forward dynamics for `model` (model.Model): "direct" (M(q) ddq = rhs, model.py),
     "recursive" (this module) or "auto": the recursion from CROSSOVER_LINKS elastic links on
     (the measured crossover, deterministic, so a robot always runs the same arithmetic)."""
-    if choice not in CHOICES:
-        raise UserError(f"simulation.dynamics = {choice!r} is not one of {', '.join(CHOICES)}")
-    if choice == "auto":
-        choice = "recursive" if len(model.links) >= CROSSOVER_LINKS else "direct"
+    choice = resolved_dynamics(choice, len(model.links))
     if choice == "direct":
         return ForwardDynamics("direct", direct_model.accelerations, integrate.genalpha_run)
     return ForwardDynamics("recursive", accelerations, genalpha_run)
