@@ -59,19 +59,22 @@ def _simulate(robot) -> None:
 
 
 def _direct() -> None:
-    """A simulation, then the end-effector poses: Python over its series kernels (the root loads'
-    walk and the rigid walk), here so that no other group waits for them."""
+    """The chain walk (through chain()), a simulation, then the end-effector poses: Python over its
+    series kernels (the root loads' walk and the rigid walk), here so that no other group waits for
+    them."""
     from .dynamics.end_effector import end_effector_pose_series
+    from .dynamics.kinematics import chain
     from .dynamics.model import build_model
     from .dynamics.rigid_robot import rigid_end_effector_pose_series
 
     robot = _chain(1, dynamics="direct")
-    _simulate(robot)
     m = build_model(robot)
     q = np.full(m.n, 1e-3)
+    rigid_end_effector_pose_series(q[None, :m.nj], m.data)
+    chain(q, q, m.data)
+    _simulate(robot)
     m.end_effector(q)
     end_effector_pose_series(q[None, :], m.data)
-    rigid_end_effector_pose_series(q[None, :m.nj], m.data)
 
 
 def _recursive() -> None:
@@ -84,11 +87,11 @@ def _recursive() -> None:
 
     sim = Simulator(_chain(2, dynamics="recursive"), rate_hz=200.0, cycles=1)
     D = sim.model.data
+    subsystem_dynamics.accelerations(np.full(D.n, 1e-3), np.full(D.n, 1e-2), np.zeros(D.nj), D)
     z = np.zeros(D.n)
     des = np.zeros((2, D.nj))
     ref = Reference(q_d=des, dq_d=des, ddq_d=des, tau_ff=des, prescribed=sim.presc)
     sim._stepper()(D, StepState(q=z, v=z, a=z, acc=z), ref, sim.gains.controller(), sim.tangent, sim.settings)
-    subsystem_dynamics.accelerations(np.full(D.n, 1e-3), np.full(D.n, 1e-2), np.zeros(D.nj), D)
 
 
 def _prescribed() -> None:
@@ -233,12 +236,15 @@ def _run_groups(numbers: list[int], out) -> None:
 
 
 # The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
-# simulation shares) against the fatigue kernels, the recursion and the model's other entry points
-# (Python over kernels the direct group compiles first, mass_and_rhs, chain and the rigid walk,
-# and body_accelerations over its chain walk; the fatigue kernels first, so that the recursive
-# group's simulator finds the rigid walk cached too): 40.5-44.1 s against 5.0-5.4 + 33.8-35.3 +
-# 2.9 s (python -m flexrobot_sim.kernels, fresh cache, 2026-12-18).
-_HALVES = ([1], [5, 2, 4])
+# simulation shares) and the model's other entry points (Python over kernels the direct group
+# compiles, and body_accelerations over its chain walk) against the fatigue kernels and the
+# recursion: 31.8-33.9 + 2.3-2.4 s against 4.8-5.3 + 34.1-34.5 s (python -m flexrobot_sim.kernels,
+# fresh cache, 2026-12-18). The direct group compiles the rigid walk first (the recursive group's
+# simulator finds it cached) and the chain walk on its own, through chain(), before the simulation:
+# compiled inside the stepper's compile (genalpha_run -> mass_and_rhs -> chain -> _chain_walk) the
+# same walk took 16.9 s instead of 8.2-8.7 s (numba's compile events, one signature either way),
+# so the direct group took 42.4 s instead of 29.6 s.
+_HALVES = ([1, 4], [5, 2])
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:
