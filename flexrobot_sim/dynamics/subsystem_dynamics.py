@@ -336,9 +336,12 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     return y
 
 
-# The three steps of the recursion (module doc), each over the model data D and the workspace W;
-# inlined into _subsystem_solve_into (called once each: no compile time repeated, no call overhead)
-@njit(cache=True, inline="always")
+# The three steps of the recursion (module doc), each over the model data D and the workspace W,
+# called once each by _subsystem_solve_into. Step 1 is a call: numba-IR inlined with the other two
+# the recursion took 13.9 s of cold compile, with step 1 a call 11.2 s (numba's compile events, one
+# process, 2026-12-18) for ~1 % more CPU per recursive simulate (5 links: 82.6-84.0 -> 82.8-85.1 ms,
+# trees in turn); steps 2 and 3 are inlined (both calls as well saved 0.5 s more at ~6 % of the stepper)
+@internal
 def _local_blocks(q, dq, D, Q, S_el, W):
     """Step 1: forward kinematics pass; frame offsets doff, joint axes ax, bias zj of every joint
     frame and the local blocks Mrr, Mre, Mee, br, be, the tip maps Pt, zt, dtip of every subsystem;
