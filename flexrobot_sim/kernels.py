@@ -78,9 +78,10 @@ def _direct() -> None:
 
 
 def _recursive() -> None:
-    """The recursive stepper alone, on the Simulator's own arrays (two steps from rest): the rest of
-    a simulation's path is the direct group's, which may be compiling in parallel; then the
-    recursion's single-state accelerations (generalized_forces + subsystem_solve)."""
+    """The recursion's single-state accelerations (generalized_forces + subsystem_solve, which
+    compile the recursion itself, on its own), then the recursive stepper alone, on the Simulator's
+    own arrays (two steps from rest): the rest of a simulation's path is the direct group's, which
+    may be compiling in parallel."""
     from .dynamics import subsystem_dynamics
     from .dynamics.solver_interface import Reference, StepState
     from .simulate import Simulator
