@@ -220,9 +220,33 @@ def cold_notice(stream=None, *, dynamics: str | None = None) -> None:
         print(f"compiling simulation kernels (once, about {eta:.0f} s)", file=stream or sys.stderr, flush=True)
 
 
+def _option_values(self) -> dict:
+    """numba's TargetConfig.values() (every option of a flag set, defaults filled in, in the
+    options' order) as one merge of the class's defaults with the set values: the same dict."""
+    cls = type(self)
+    defaults = cls.__dict__.get("_flexrobot_defaults")
+    if defaults is None:
+        defaults = {name: option.default for name, option in cls.options.items()}
+        cls._flexrobot_defaults = defaults
+    return {**defaults, **self._values}
+
+
+def quick_flag_comparison() -> None:
+    """Let numba compare and hash compile-flag sets by a dict merge (_option_values) instead of
+    one property read per option. Its overload resolution compares flag sets at every typed call:
+    7.7 M property reads in one half of the warm-up, 8.5 s of a profiled 68 s; and their cost
+    varies with the process's memory layout (CPython 3.11's type attribute cache is indexed by
+    the names' addresses): 21.6 of 81 s when `python -m` ran the same half. The compiled code is
+    the same (test_kernels_compile checks the dicts against numba's own values())."""
+    from numba.core import targetconfig
+
+    targetconfig.TargetConfig.values = _option_values
+
+
 def _run_groups(numbers: list[int], out) -> None:
     global _announced
     _announced = True               # these progress lines say it already: no cold_notice
+    quick_flag_comparison()
     # numba's compiler makes millions of short-lived objects; the cyclic garbage collector's passes
     # over them cost 10-20 % of a group's compile (direct group 46.5 -> 36.8 s, peak RSS 378 ->
     # 582 MB): off in this short-lived warm-up process, the garbage is freed when it exits

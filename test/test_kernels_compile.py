@@ -132,6 +132,32 @@ def test_cold_notice_counts_only_what_the_simulation_compiles(tmp_path):
     assert recursive == direct + kernels._COLD_S["recursive dynamics"]
 
 
+def test_quick_flag_comparison_gives_numbas_own_values(monkeypatch):
+    """The warm-up's flag comparison (kernels.quick_flag_comparison) must be numba's: the same
+    dict, order included, so equal flag sets stay equal and hash alike, and different ones differ."""
+    from numba.core import targetconfig
+    from numba.core.compiler import Flags
+
+    def numbas(flags):                         # TargetConfig.values as numba writes it
+        return {k: getattr(flags, k) for k in flags.options}
+
+    monkeypatch.setattr(targetconfig.TargetConfig, "values", targetconfig.TargetConfig.values)
+    plain, tuned = Flags(), Flags()
+    tuned.nrt = True
+    tuned.no_cpython_wrapper = True
+    tuned.fastmath = {"nnan"}
+    before = [numbas(plain), numbas(tuned)]
+    hashes = [hash(plain), hash(tuned)]
+    kernels.quick_flag_comparison()
+    assert targetconfig.TargetConfig.values is kernels._option_values
+    for flags, expected, h in zip((plain, tuned), before, hashes, strict=True):
+        assert list(flags.values().items()) == list(expected.items())
+        assert hash(flags) == h
+    same = Flags()
+    same.nrt, same.no_cpython_wrapper, same.fastmath = True, True, {"nnan"}
+    assert same == tuned and plain != tuned and hash(same) == hash(tuned)
+
+
 def test_warm_cache_is_not_announced(warm):
     code = "from flexrobot_sim import kernels; print(kernels.cold_groups()); kernels.cold_notice()"
     p = _python(code, os.environ.get("NUMBA_CACHE_DIR"))
