@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from numba.core import targetconfig
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
 # on this 2-core machine with little else running (2026-12-18, after the one walk per model of the
@@ -238,8 +239,6 @@ def quick_flag_comparison() -> None:
     varies with the process's memory layout (CPython 3.11's type attribute cache is indexed by
     the names' addresses): 21.6 of 81 s when `python -m` ran the same half. The compiled code is
     the same (test_kernels_compile checks the dicts against numba's own values())."""
-    from numba.core import targetconfig
-
     targetconfig.TargetConfig.values = _option_values
 
 
@@ -263,13 +262,25 @@ def _run_groups(numbers: list[int], out) -> None:
 # The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
 # simulation shares) and the model's other entry points (Python over kernels the direct group
 # compiles, and body_accelerations over its chain walk) against the fatigue kernels and the
-# recursion: 31.8-33.9 + 2.3-2.4 s against 4.8-5.3 + 34.1-34.5 s (python -m flexrobot_sim.kernels,
-# fresh cache, 2026-12-18). The direct group compiles the rigid walk first (the recursive group's
+# recursion: 26.8-28.3 + 2.1-2.3 s against 3.7-4.0 + 24.6-25.8 s with quick_flag_comparison
+# (python -m flexrobot_sim.kernels, fresh cache, 2026-12-18; 31.8-33.9 + 2.3-2.4 against
+# 4.8-5.3 + 34.1-34.5 s without). The direct group compiles the rigid walk first (the recursive group's
 # simulator finds it cached) and the chain walk on its own, through chain(), before the simulation:
 # compiled inside the stepper's compile (genalpha_run -> mass_and_rhs -> chain -> _chain_walk) the
 # same walk took 16.9 s instead of 8.2-8.7 s (numba's compile events, one signature either way),
 # so the direct group took 42.4 s instead of 29.6 s.
 _HALVES = ([1, 4], [5, 2])
+
+
+def _check(numbers, checked: set) -> float:
+    """Run the groups numbered `numbers` not in `checked` (from the cache, after a warm-up
+    process compiled them), add them to it; returns seconds."""
+    t = time.perf_counter()
+    for i in numbers:
+        if i not in checked:
+            GROUPS[i - 1][1]()
+            checked.add(i)
+    return time.perf_counter() - t
 
 
 def warm_up(stream=None, *, jobs: int | None = None) -> float:
@@ -285,15 +296,24 @@ def warm_up(stream=None, *, jobs: int | None = None) -> float:
     global _announced
     _announced = True
     if jobs > 1:
-        procs = [subprocess.Popen([sys.executable, "-m", "flexrobot_sim.kernels", "--groups",
-                                   ",".join(map(str, half))]) for half in _HALVES]
-        codes = [p.wait() for p in procs]
-        if any(codes):
-            raise RuntimeError(f"kernel warm-up failed (exit codes {codes})")
-        t = time.perf_counter()
-        for _, run in GROUPS:
-            run()
-        print(f"compiling simulation kernels: checked, all loaded from the cache in {time.perf_counter() - t:.1f} s",
+        procs = {i: subprocess.Popen([sys.executable, "-m", "flexrobot_sim.kernels", "--groups",
+                                      ",".join(map(str, half))]) for i, half in enumerate(_HALVES)}
+        codes, checked, check_s = {}, set(), 0.0
+        # a half's groups are checked from the cache as soon as its process is done (its core is
+        # free while the other half may still compile); the groups of no half (prescribed joints) last
+        while len(codes) < len(procs):
+            for i, p in procs.items():
+                if i in codes or p.poll() is None:
+                    continue
+                codes[i] = p.returncode
+                if p.returncode == 0:
+                    check_s += _check(_HALVES[i], checked)
+            if len(codes) < len(procs):
+                time.sleep(0.02)
+        if any(codes.values()):
+            raise RuntimeError(f"kernel warm-up failed (exit codes {[codes[i] for i in sorted(codes)]})")
+        check_s += _check(range(1, len(GROUPS) + 1), checked)
+        print(f"compiling simulation kernels: checked, all loaded from the cache in {check_s:.1f} s",
               file=out, flush=True)
     else:
         _run_groups(list(range(1, len(GROUPS) + 1)), out)
@@ -310,7 +330,14 @@ def main(argv=None) -> int:
     ap.add_argument("--groups", default=None, help=argparse.SUPPRESS)     # a worker of warm_up
     args = ap.parse_args(argv)
     if args.groups:
+        import os
+
         _run_groups([int(x) for x in args.groups.split(",")], sys.stdout)
+        # a warm-up worker: its cache files are written; skip the interpreter's teardown of numba's
+        # heap (~0.9 s at the end of the direct group's process, on the warm-up's critical path)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     else:
         warm_up(jobs=args.jobs)
     return 0
