@@ -23,7 +23,6 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from numba.core import targetconfig
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
 # on this 2-core machine with little else running (2026-12-18, after the one walk per model of the
@@ -239,6 +238,8 @@ def quick_flag_comparison() -> None:
     varies with the process's memory layout (CPython 3.11's type attribute cache is indexed by
     the names' addresses): 21.6 of 81 s when `python -m` ran the same half. The compiled code is
     the same (test_kernels_compile checks the dicts against numba's own values())."""
+    from numba.core import targetconfig  # (here: the parent of the workers spawns them first)
+
     targetconfig.TargetConfig.values = _option_values
 
 

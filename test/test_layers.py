@@ -40,7 +40,7 @@ PENDING = {
     "flexrobot_fatigue.material", "flexrobot_fatigue.periodic", "importlib", "pkgutil",
     "numba.core.registry", "flexrobot_sim", "os", "subprocess", "argparse", "flexrobot_sim.kernels",
     "flexrobot_sim.example_robots", "flexrobot_sim.dynamics.solver_interface", "flexrobot_sim.dynamics.end_effector",
-    "flexrobot_sim.dynamics.rigid_robot")}
+    "flexrobot_sim.dynamics.rigid_robot", "numba.core")}
 
 
 class Import:
