@@ -203,7 +203,7 @@ class ArmGeometry:
         q_e = np.asarray(q_e, dtype=float).reshape(F, -1)
         R_joint = _rotations(self.joint_terms, q_A)          # (F, nj, 3, 3): R_j Rot(a_j, q_j), all joints
         r = np.zeros((F, 3))
-        A = None                                    # the base frame: identity
+        A = np.broadcast_to(np.eye(3), (F, 3, 3))   # the base frame
         nodes = [r]                                 # base, then housing, root, tip, ... in chain order
         hous = np.empty((F, nj, 3))
         hA = np.empty((F, nj, 3, 3))
@@ -211,8 +211,8 @@ class ArmGeometry:
         root_r = np.empty((F, D.l_L.size, 3))
         root_A = np.empty((F, D.l_L.size, 3, 3))
         for j in range(nj):
-            r = r + (D.j_off[j] if A is None else A @ D.j_off[j])
-            A = R_joint[:, j] if A is None else A @ R_joint[:, j]
+            r = r + A @ D.j_off[j]
+            A = A @ R_joint[:, j]
             hous[:, j] = r + A @ D.h_c[j]
             hA[:, j] = A
             nodes.append(hous[:, j])
