@@ -59,9 +59,9 @@ def _simulate(robot) -> None:
 
 
 def _direct() -> None:
-    """The chain walk (through chain()), a simulation, then the end-effector poses: Python over its
-    series kernels (the root loads' walk and the rigid walk), here so that no other group waits for
-    them."""
+    """The rigid walk, the chain walk (through chain()), a simulation, then the end-effector poses:
+    Python over its series kernels (the root loads' walk and the rigid walk), here so that no other
+    group waits for them."""
     from .dynamics.end_effector import end_effector_pose_series
     from .dynamics.kinematics import chain
     from .dynamics.model import build_model
@@ -269,7 +269,8 @@ def _run_groups(numbers: list[int], out) -> None:
 # simulator finds it cached) and the chain walk on its own, through chain(), before the simulation:
 # compiled inside the stepper's compile (genalpha_run -> mass_and_rhs -> chain -> _chain_walk) the
 # same walk took 16.9 s instead of 8.2-8.7 s (numba's compile events, one signature either way),
-# so the direct group took 42.4 s instead of 29.6 s.
+# so the direct group took 42.4 s instead of 29.6 s (measured before quick_flag_comparison, whose
+# memory-layout-dependent cost is the likely cause; the order was not measured again after it).
 _HALVES = ([1, 4], [5, 2])
 
 

@@ -122,7 +122,7 @@ def test_cold_cache_is_announced_once_before_compiling(tmp_path):
 
 def test_cold_notice_counts_only_what_the_simulation_compiles(tmp_path):
     """A direct-dynamics simulation never compiles the recursive stepper: its estimate leaves it out."""
-    code = ("import re, sys; from flexrobot_sim import kernels; "
+    code = ("import sys; from flexrobot_sim import kernels; "
             "kernels.cold_notice(sys.stdout, dynamics='direct'); kernels._announced = False; "
             "kernels.cold_notice(sys.stdout, dynamics='recursive')")
     p = _python(code, str(tmp_path))
