@@ -31,19 +31,23 @@ from flexrobot_sim.simulate import Simulator
 
 
 @njit(cache=True)
-def _loop(q, dq, tau, D, recursive, n):
+def _loop(q, dq, tau, D, recursive, W, n):
     """n evaluations of the recursive or the direct forward dynamics, compiled (no Python dispatch
     timed); one top-level function, not a closure per path: numba caches closures under a
-    per-process key, so those would compile again in every run."""
+    per-process key, so those would compile again in every run.  W: the recursion's workspace,
+    allocated once, as the recursive stepper does."""
     s = 0.0
     nj = D.nj
     zeros = np.zeros(nj)
     free = np.zeros(nj, np.bool_)
     y_p = np.zeros(D.n)
+    y = np.zeros(D.n)
+    S_el = np.zeros_like(D.K_el)
     for _ in range(n):      # the bodies of the two Python-level accelerations(), compiled here
         if recursive:
             Q = sd.generalized_forces(q, dq, tau, D)
-            s += sd.subsystem_solve(q, dq, D, Q, D.rotor.copy(), zeros, zeros, 0.0, 0.0, free, y_p)[0]
+            sd.subsystem_solve_into(q, dq, D, Q, D.rotor.copy(), zeros, zeros, S_el, free, y_p, W, y)
+            s += y[0]
         else:
             M, rhs = direct.mass_and_rhs(q, dq, tau, D)
             s += np.linalg.solve(M, rhs)[0]
@@ -134,8 +138,9 @@ def main(argv=None) -> int:
         M, _ = direct.mass_and_rhs(q, dq, tau, D)
         sc = 1.0 / np.sqrt(np.diag(M))
         bound = float(np.finfo(float).eps * np.linalg.cond(M * sc[:, None] * sc[None, :]))
-        t_dir = best_time(_loop, (q, dq, tau, D, False), repeats=args.repeats)
-        t_rec = best_time(_loop, (q, dq, tau, D, True), repeats=args.repeats)
+        W = sd.recursion_workspace(D)
+        t_dir = best_time(_loop, (q, dq, tau, D, False, W), repeats=args.repeats)
+        t_rec = best_time(_loop, (q, dq, tau, D, True, W), repeats=args.repeats)
         if args.no_steps:
             s_dir = s_rec = math.nan
         else:

@@ -78,8 +78,8 @@ def _direct() -> None:
 
 
 def _recursive() -> None:
-    """The recursion's single-state accelerations (generalized_forces + subsystem_solve, which
-    compile the recursion itself, on its own), then the recursive stepper alone, on the Simulator's
+    """The recursion's single-state accelerations (generalized_forces + subsystem_solve_into, the
+    recursion itself, compiled on its own), then the recursive stepper alone, on the Simulator's
     own arrays (two steps from rest): the rest of a simulation's path is the direct group's, which
     may be compiling in parallel."""
     from .dynamics import subsystem_dynamics
@@ -114,9 +114,6 @@ def _model_functions() -> None:
     m.accelerations(q, dq, tau)
     gravity_torques(q[:D.nj].copy(), D)
     stress.axial_extension(m, q, dq, dq, 0)
-    from .dynamics.kinematics import body_accelerations
-
-    body_accelerations(q, dq, dq, D)
 
 
 def _fatigue() -> None:

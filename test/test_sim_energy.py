@@ -93,21 +93,34 @@ def test_free_swing_conserves_energy():
     assert max(strain) - min(strain) > 1e-3 * E0
 
 
-def test_acceleration_pass_matches_the_jacobians():
-    """body_accelerations (stress recovery) = J ddz + bias of chain (equations of motion)."""
-    from flexrobot_sim.dynamics.kinematics import body_accelerations, chain
+def test_root_loads_walk_with_accelerations_matches_the_jacobians():
+    """The walk with known accelerations (stress.root_loads_series) gives the section loads of
+    stress.py's equilibrium of the outboard bodies, evaluated here with the accelerations
+    a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R of chain()'s Jacobians and bias (the equations
+    of motion's walk): F = sum m_b (g - a_b), M = sum (r_b - r_root) x m_b (g - a_b) - (I_b alpha_b
+    + w_b x I_b w_b), both in the root frame."""
+    from flexrobot_sim.dynamics.kinematics import chain
+    from flexrobot_sim.dynamics.stress import root_loads_series
 
     robot = free_robot(shapes=(3, 3, 2), gravity=(0.0, 0.0, -9.81))
     D = build_model(robot).data
     q, dq = random_state(D.n, D.nj, 7)
     ddq = np.random.default_rng(8).normal(0, 5.0, D.n)
-    bm, bI, bL, br, bw, JT, JR, aT, aR, *_ = chain(q, dq, D)
-    m2, I2, r2, w2, a2, al2, *_ = body_accelerations(q, dq, ddq, D)
+    c = chain(q, dq, D)
     ddz = ddq[D.nj:]
-    assert np.allclose(r2, br, rtol=0, atol=1e-14) and np.allclose(w2, bw, rtol=0, atol=1e-13)
-    assert np.allclose(a2, np.einsum("bij,j->bi", JT, ddz) + aT, rtol=1e-12, atol=1e-10)
-    assert np.allclose(al2, np.einsum("bij,j->bi", JR, ddz) + aR, rtol=1e-12, atol=1e-10)
-    assert np.allclose(I2, bI) and np.array_equal(m2, bm)
+    a = np.einsum("bij,j->bi", c.JT, ddz) + c.aT
+    al = np.einsum("bij,j->bi", c.JR, ddz) + c.aR
+    f = c.m[:, None] * (D.g - a)
+    dL = np.einsum("bij,bj->bi", c.I, al) + np.cross(c.w, np.einsum("bij,bj->bi", c.I, c.w))
+    loads = root_loads_series(q[None, :], dq[None, :], ddq[None, :], D)[0][0]
+    assert loads.shape == (D.l_L.size, 6)
+    for lk in range(D.l_L.size):
+        out = slice(int(c.first[lk]), None)
+        F = f[out].sum(axis=0)
+        M = (np.cross(c.r[out] - c.root_r[lk], f[out]) - dL[out]).sum(axis=0)
+        expected = np.r_[c.root_A[lk].T @ F, c.root_A[lk].T @ M]
+        assert np.abs(expected[3:]).max() > 1.0          # the loads are not trivially small
+        assert np.allclose(loads[lk], expected, rtol=1e-11, atol=1e-9 * np.abs(expected).max())
 
 
 def test_rigid_gravity_feedforward_is_the_models_static_torque():

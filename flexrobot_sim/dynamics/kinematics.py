@@ -22,11 +22,10 @@ write into preallocated arrays (no temporaries; the series functions allocate th
 and the small helpers are inlined into their callers (inline="always"): numba then prunes most of
 the reference counting of their array arguments, which otherwise costs an atomic operation per
 array per call and dominated these kernels.  The once-per-sample walk (_chain_walk, shared by
-chain() with Jacobians and by the root loads, body accelerations and end-effector pose with known
-accelerations) and the link point of a slice (_link_point, shared with the recursion's step 1) are
-plain calls instead:
-numba-IR inlining multiplies the cold compile time of every caller, and the call costs a few per
-cent of those kernels at most (issue 17).  The undeformed robot (q_e = 0) has its own walk
+chain() with Jacobians and by the root loads and end-effector pose with known accelerations) and
+the link point of a slice (_link_point, shared with the recursion's step 1) are plain calls
+instead: numba-IR inlining multiplies the cold compile time of every caller, and the call costs a
+few per cent of those kernels at most (issue 17).  The undeformed robot (q_e = 0) has its own walk
 (rigid_robot.py).
 Kernels that only other kernels call are `jit.internal` (no Python entry wrapper, which unboxes
 ModelData's 36 arrays, to compile), and copies are element loops (_copy_vec, _copy_mat): numba
@@ -348,7 +347,7 @@ def _chain_workspace(D, jacobians):
     return P, K
 
 
-# a call from chain(), the root loads and body_accelerations (numba-IR inlined into each it took
+# a call from chain() and the root loads (numba-IR inlined into each of the then three callers it took
 # ~70 s to compile; inlined into chain() alone it saved ~3 % of chain()'s time for ~9 s of compile)
 @internal
 def _chain_walk(q, dq, ddq, D, P, K):
@@ -537,12 +536,3 @@ def centre_line(q, D) -> CentreLine:
     segs.append((prev, ee_r))
     return CentreLine(links, br[hidx], ee_r, np.array(segs))
 
-
-@njit(cache=True)
-def body_accelerations(q, dq, ddq, D):
-    """Forward pass with known accelerations (no Jacobians): per body mass, world inertia, COG,
-    angular velocity, linear and angular acceleration; plus link roots (first body, position,
-    orientation).  The same walk as chain() (_chain_walk): a_b = J_T ddz + a_T, alpha_b = J_R ddz + a_R."""
-    P, K = _chain_workspace(D, False)
-    _chain_walk(q, dq, ddq, D, P, K)
-    return P.m, P.I, P.r, P.w, P.aT, P.aR, P.first, P.root_r, P.root_A

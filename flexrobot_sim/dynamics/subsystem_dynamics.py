@@ -267,7 +267,7 @@ def _generalized_forces_into(q, dq, tau_motor, D, Q):
 
 
 class RecursionWork(NamedTuple):
-    """subsystem_solve's arrays (module doc), allocated once by _recursion_workspace(D) and reused by
+    """subsystem_solve's arrays (module doc), allocated once by recursion_workspace(D) and reused by
     every solve of an integration run (nj subsystems, E: the largest number of Ritz coordinates)."""
 
     Mrr: np.ndarray           # (nj, 6, 6) rigid block at O_j
@@ -306,8 +306,9 @@ class RecursionWork(NamedTuple):
     PX: np.ndarray            # (6, 6) scratch of _shift_inertia_add
 
 
-@internal
-def _recursion_workspace(D):
+def recursion_workspace(D) -> RecursionWork:
+    """A RecursionWork of zeros for the robot D (ModelData): numpy from Python, and compiled as
+    _recursion_workspace for the kernels (one source for both)."""
     nj = D.nj
     E = D.l_G.shape[3]
     return RecursionWork(
@@ -320,7 +321,9 @@ def _recursion_workspace(D):
         np.zeros((6, E)), np.zeros((6, E)), np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6)))
 
 
-@njit(cache=True)
+_recursion_workspace = internal(recursion_workspace)
+
+
 def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     """y (n,) with (M(q) + S) y = Q - h(q, dq), in O(n) by the subsystem recursion (module doc).
 
@@ -328,16 +331,18 @@ def subsystem_solve(q, dq, D, Q, m_M, s_MA, s_AA, ce, ke, presc, y_p):
     [[m_M - J_M i_G^2, s_MA], [s_MA, s_AA]] on (q_M,j, q_A,j) (m_M: total q_M diagonal, rotor included),
     per link ce D_el + ke K_el on its Ritz coordinates.  presc[j]: joint j follows the given
     accelerations y_p (q_M,j and q_A,j entries), its two equations are dropped (integrate.py's free set).
-    Raises no exception: a non-positive-definite pivot gives NaN entries.
+    Raises no exception: a non-positive-definite pivot gives NaN entries.  Python over
+    subsystem_solve_into, the kernel the recursive stepper calls (a kernel of its own re-optimised
+    the whole recursion: 3.5 s of cold compile, issue 17).
     """
     y = np.zeros(D.n)
-    _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, ce * D.D_el + ke * D.K_el, presc, y_p,
-                          _recursion_workspace(D), y)
+    subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, ce * D.D_el + ke * D.K_el, presc, y_p,
+                         recursion_workspace(D), y)
     return y
 
 
 # The three steps of the recursion (module doc), each over the model data D and the workspace W,
-# called once each by _subsystem_solve_into. Step 1 is a call: numba-IR inlined with the other two
+# called once each by subsystem_solve_into. Step 1 is a call: numba-IR inlined with the other two
 # the recursion took 13.9 s of cold compile, with step 1 a call 11.2 s (numba's compile events, one
 # process, 2026-12-18) for ~1 % more CPU per recursive simulate (5 links: 82.6-84.0 -> 82.8-85.1 ms,
 # trees in turn); steps 2 and 3 are inlined (both calls as well saved 0.5 s more at ~6 % of the stepper)
@@ -620,10 +625,10 @@ def _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y):
             _copy_vec(Ao, Ap)
 
 
-@internal
-def _subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
+@njit(cache=True)
+def subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     """subsystem_solve with the Ritz block S_el = ce D_el + ke K_el given (constant over a run), the
-    workspace W (a RecursionWork) and the result written into y (n,)."""
+    workspace W (a RecursionWork, recursion_workspace) and the result written into y (n,)."""
     _local_blocks(q, dq, D, Q, S_el, W)
     fail = _backward_condense(D, Q, m_M, s_MA, s_AA, presc, y_p, W)
     _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y)
@@ -663,7 +668,7 @@ def _recursive_newton(it, q, v, tau, acc_new, D, W):
             for kk in range(ne):
                 s += S_el[e0 + i, e0 + kk] * acc_new[base + e0 + kk]
             G[base + e0 + i] += s
-    _subsystem_solve_into(q, v, D, G, mM, sMA, sAA, S_el, presc, acc_new, R, y)
+    subsystem_solve_into(q, v, D, G, mM, sMA, sAA, S_el, presc, acc_new, R, y)
     big = 0.0
     for i in range(n):
         dx = y[i] - acc_new[i]
