@@ -25,11 +25,11 @@ from collections.abc import Callable
 import numpy as np
 
 # Cold compile seconds per group, only to announce "about N s" before a cold compile: one process
-# on this 2-core machine with little else running (2026-12-18, after the one walk per model of the
-# robot and the threaded accumulator: direct 41-44 s, recursive 34-35 s with the recursion's
-# accelerations, model functions 3 s, fatigue 5 s; README, Performance), rounded up.
-_COLD_S = {"direct dynamics": 45.0, "recursive dynamics": 40.0, "prescribed joints": 1.0,
-           "model functions": 5.0, "fatigue kernels": 6.0}
+# on this 2-core machine with little else running, garbage collector on (2026-12-18, every group in
+# turn: rigid robot 3.8 s, direct 27.3 s, recursive 23.3 s, accumulator 3.3 s, fatigue 2.2 s; a cold
+# `flexrobot simulate` of the default robot took 61.5 s), rounded up.
+_COLD_S = {"rigid robot": 4.0, "direct dynamics": 30.0, "recursive dynamics": 25.0, "prescribed joints": 1.0,
+           "model functions": 1.0, "damage accumulator": 4.0, "fatigue kernels": 3.0}
 
 
 def _tiny_move(spec: dict, *, dynamics: str, prescribed: tuple[int, ...] = ()) -> dict:
@@ -58,19 +58,26 @@ def _simulate(robot) -> None:
     simulate(robot, cycles=1, rate_hz=200.0)
 
 
+def _rigid() -> None:
+    """The undeformed robot's one walk (rigid_robot._rigid_series: the gravity compensation of
+    every simulation and the rigid end-effector pose)."""
+    from .dynamics.model import build_model
+    from .dynamics.rigid_robot import rigid_end_effector_pose_series
+
+    m = build_model(_chain(1, dynamics="direct"))
+    rigid_end_effector_pose_series(np.full((1, m.nj), 1e-3), m.data)
+
+
 def _direct() -> None:
-    """The rigid walk, the chain walk (through chain()), a simulation, then the end-effector poses:
-    Python over its series kernels (the root loads' walk and the rigid walk), here so that no other
-    group waits for them."""
+    """The chain walk (through chain()), a simulation, then the end-effector poses: Python over
+    its series kernels (the root loads' walk), here so that no other group waits for them."""
     from .dynamics.end_effector import end_effector_pose_series
     from .dynamics.kinematics import chain
     from .dynamics.model import build_model
-    from .dynamics.rigid_robot import rigid_end_effector_pose_series
 
     robot = _chain(1, dynamics="direct")
     m = build_model(robot)
     q = np.full(m.n, 1e-3)
-    rigid_end_effector_pose_series(q[None, :m.nj], m.data)
     chain(q, q, m.data)
     _simulate(robot)
     m.end_effector(q)
@@ -116,30 +123,38 @@ def _model_functions() -> None:
     stress.axial_extension(m, q, dq, dq, 0)
 
 
-def _fatigue() -> None:
-    from flexrobot_fatigue import accumulator, haigh, rainflow, woehler
+def _material():
     from flexrobot_fatigue.material import load_materials
 
-    mat = next(iter(load_materials().values()))
-    accumulator.load_kernels(mat)           # feed() (one kernel, in this thread or in threads) and result()
+    return next(iter(load_materials().values()))
+
+
+def _accumulator() -> None:
+    from flexrobot_fatigue import accumulator
+
+    accumulator.load_kernels(_material())   # feed() (one kernel, in this thread or in threads) and result()
+
+
+def _fatigue() -> None:
+    """The periodic steady state's counting, the batch rainflow, Haigh and Woehler."""
+    from flexrobot_fatigue import haigh, periodic, rainflow, woehler
+
+    mat = _material()
     x = 1e8 * np.sin(np.arange(20.0))
+    periodic.analyse_period(x, 0.5 * x, mat, t_cycle_s=1.0)
     rainflow.extract_cycles(x)
     haigh.endurance_amplitude(x, mat, haigh.HAIGH_METHODS[0])
     woehler.cycles_to_failure(np.abs(x), 1e8, 5.0, 1e6)
-    try:                                                # periodic counting (when present)
-        from flexrobot_fatigue import periodic
-    except ImportError:
-        return
-    if hasattr(periodic, "load_kernels"):
-        periodic.load_kernels()
 
 
 # (label, run): in the order `make setup` reports them
 GROUPS: list[tuple[str, Callable[[], None]]] = [
+    ("rigid robot", _rigid),
     ("direct dynamics", _direct),
     ("recursive dynamics", _recursive),
     ("prescribed joints", _prescribed),
     ("model functions", _model_functions),
+    ("damage accumulator", _accumulator),
     ("fatigue kernels", _fatigue),
 ]
 
@@ -174,7 +189,7 @@ def _entry_points():
     from .dynamics import integrate, model, rigid_robot, stress, subsystem_dynamics
 
     return [("direct dynamics", integrate.genalpha_run), ("direct dynamics", model.mass_and_rhs),
-            ("direct dynamics", rigid_robot._rigid_series), ("direct dynamics", stress.root_loads_series),
+            ("rigid robot", rigid_robot._rigid_series), ("direct dynamics", stress.root_loads_series),
             ("recursive dynamics", subsystem_dynamics.genalpha_run)]
 
 
@@ -257,18 +272,16 @@ def _run_groups(numbers: list[int], out) -> None:
               file=out, flush=True)
 
 
-# The two halves of a parallel warm-up (group numbers): the direct group (the kernels every
-# simulation shares) and the model's other entry points (Python over kernels the direct group
-# compiles, and body_accelerations over its chain walk) against the fatigue kernels and the
-# recursion: 26.8-28.3 + 2.1-2.3 s against 3.7-4.0 + 24.6-25.8 s with quick_flag_comparison
-# (python -m flexrobot_sim.kernels, fresh cache, 2026-12-18; 31.8-33.9 + 2.3-2.4 against
-# 4.8-5.3 + 34.1-34.5 s without). The direct group compiles the rigid walk first (the recursive group's
-# simulator finds it cached) and the chain walk on its own, through chain(), before the simulation:
-# compiled inside the stepper's compile (genalpha_run -> mass_and_rhs -> chain -> _chain_walk) the
-# same walk took 16.9 s instead of 8.2-8.7 s (numba's compile events, one signature either way),
-# so the direct group took 42.4 s instead of 29.6 s (measured before quick_flag_comparison, whose
-# memory-layout-dependent cost is the likely cause; the order was not measured again after it).
-_HALVES = ([1, 4], [5, 2])
+# The two halves of a parallel warm-up (group numbers), each about 26-27 s of compiling: the direct
+# group (the chain walk, then a simulation), the model's other entry points (Python over kernels
+# compiled by then) and the fatigue kernels, against the rigid walk, the accumulator and the
+# recursion (measured: Performance in the README).  The rigid walk and the accumulator come first
+# in theirs: the other half's simulation and periodic counting find them cached.  The direct group
+# compiles the chain walk on its own, through chain(), before the simulation: compiled inside the
+# stepper's compile (genalpha_run -> mass_and_rhs -> chain -> _chain_walk) the same walk took
+# 16.9 s instead of 8.2-8.7 s (numba's compile events, one signature either way; measured before
+# quick_flag_comparison, whose memory-layout-dependent cost is the likely cause).
+_HALVES = ([2, 5, 7], [1, 6, 3])
 
 
 def _check(numbers, checked: set) -> float:
@@ -297,6 +310,10 @@ def warm_up(stream=None, *, jobs: int | None = None) -> float:
     if jobs > 1:
         procs = {i: subprocess.Popen([sys.executable, "-m", "flexrobot_sim.kernels", "--groups",
                                       ",".join(map(str, half))]) for i, half in enumerate(_HALVES)}
+        # the modules the check runs, imported while the workers compile (~0.7 s, else after them)
+        import flexrobot_fatigue.periodic  # noqa: F401
+
+        from . import simulate  # noqa: F401
         codes, checked, check_s = {}, set(), 0.0
         # a half's groups are checked from the cache as soon as its process is done (its core is
         # free while the other half may still compile); the groups of no half (prescribed joints) last

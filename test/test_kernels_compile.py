@@ -86,9 +86,12 @@ def test_model_entry_points_of_other_layouts_reuse_the_kernels(warm):
 
 
 def test_fatigue_variants_reuse_the_kernels(warm):
+    """The accumulator of a history and the periodic steady state of one period (the study's and
+    `flexrobot fatigue --periodic`'s counting), every Haigh and Miner variant."""
     from flexrobot_fatigue.accumulator import DamageAccumulator
     from flexrobot_fatigue.haigh import HAIGH_METHODS
     from flexrobot_fatigue.material import get_material
+    from flexrobot_fatigue.periodic import analyse_period
     from flexrobot_fatigue.woehler import MINER_VARIANTS
 
     t = np.arange(50.0) * 1e-3
@@ -97,6 +100,8 @@ def test_fatigue_variants_reuse_the_kernels(warm):
             acc = DamageAccumulator(get_material("S355"), angles_deg=[0.0, 30.0, 60.0], haigh=haigh, miner=miner)
             acc.feed(t, 3e8 * np.sin(40 * t), 1e8 * np.cos(40 * t))
             acc.result()
+            analyse_period(3e8 * np.sin(40 * t), 1e8 * np.cos(40 * t), get_material("S355"), t_cycle_s=0.05,
+                           angles_deg=[0.0, 45.0], haigh=haigh, miner=miner)
     assert not _new_signatures(warm)
 
 
@@ -128,7 +133,7 @@ def test_cold_notice_counts_only_what_the_simulation_compiles(tmp_path):
     p = _python(code, str(tmp_path))
     assert p.returncode == 0, p.stderr
     direct, recursive = (float(m) for m in re.findall(r"about (\d+) s", p.stdout))
-    assert direct == kernels._COLD_S["direct dynamics"]
+    assert direct == kernels._COLD_S["rigid robot"] + kernels._COLD_S["direct dynamics"]
     assert recursive == direct + kernels._COLD_S["recursive dynamics"]
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .jit import kernel
 from .rigid_robot import gravity_torques_series
 from .solver_interface import ControllerGains
 
@@ -49,7 +50,7 @@ def pd_torque_into(q_M, dq_M, q_d, dq_d, tau_ff, kp, kd, tau_max, tau):
         tau[j] = t
 
 
-@njit(cache=True)
+@kernel
 def pd_torque(q_M, dq_M, q_d, dq_d, tau_ff, kp, kd, tau_max):
     """Saturated PD motor torque (nj,) plus feed-forward (see module doc)."""
     tau = np.empty(kp.size)

@@ -10,7 +10,7 @@ the rotor mass belongs to the housing).
 
 from dataclasses import dataclass
 
-from numba import njit
+from .jit import kernel
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,7 @@ class Gearbox:
         return self.rotor_inertia_kgm2 * self.ratio**2
 
 
-@njit(cache=True)
+@kernel
 def gear_torque(c, d, q_M, q_A, dq_M, dq_A):
     """tau_gear = c (q_M - q_A) + d (dq_M - dq_A) [N m] (paper section 2.1), the one place it is written:
     scalars for one joint, or arrays broadcast over joints and samples (numba and plain numpy arrays)."""

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from .control import pd_torque, pd_torque_into
-from .jit import internal
+from .jit import internal, kernel
 from .model import mass_and_rhs
 from .solver_interface import RunResult
 
@@ -224,7 +224,7 @@ def _direct_newton(it, q, v, tau, acc, D, W):
     return big
 
 
-@njit(cache=True)
+@kernel
 def genalpha_run(D, x0, ref, gains, tangent, settings):
     """Integrate ref.q_d.shape[0] steps of size settings.h_s from the state x0 (a StepState: q, v,
     the pseudo-acceleration a, acc = ddq), direct form M(q) ddq = rhs (model.mass_and_rhs).
@@ -252,7 +252,7 @@ def genalpha_run(D, x0, ref, gains, tangent, settings):
     return genalpha_loop(_direct_newton, W, D, x0, ref, gains, settings)
 
 
-@njit(cache=True)
+@kernel
 def first_order_rhs(y, qd, dqd, ddqd, ff, kp, kd, tau_max, presc, D):
     """dy/dt of y = (q, dq) with PD control; prescribed joints follow (q_d, dq_d, ddq_d)."""
     n = y.size // 2

@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .jit import internal
+from .jit import internal, kernel
 
 
 @njit(cache=True, inline="always")
@@ -476,7 +476,7 @@ def _chain_walk(q, dq, ddq, D, P, K):
     _copy_mat(A, P.ee_A)
 
 
-@njit(cache=True)
+@kernel
 def chain(q, dq, D):
     """Forward pass over the chain at state (q, dq) = ((q_M, q_A, q_e), ...) with the Jacobians.
 

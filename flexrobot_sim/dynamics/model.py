@@ -28,7 +28,7 @@ from numba import njit
 
 from .end_effector import end_effector, end_effector_series
 from .gearbox import gear_torque
-from .jit import internal
+from .jit import internal, kernel
 from .kinematics import chain
 from .link import LinkTables, build_link_tables
 
@@ -269,7 +269,7 @@ def mechanical_mass_and_bias(q, dq, D):
     return M, h
 
 
-@njit(cache=True)
+@kernel
 def mass_and_rhs(q, dq, tau_motor, D):
     """Full M (n, n) and rhs = Q - h (n,) so that M ddq = rhs."""
     nj = D.nj

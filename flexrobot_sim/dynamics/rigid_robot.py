@@ -11,6 +11,7 @@ the Ritz terms) gives both, in one kernel over the poses (_rigid_series).
 import numpy as np
 from numba import njit
 
+from .jit import kernel
 from .kinematics import _copy_mat, _matmul3, _matvec, _rot_axis_into, _set_identity3
 
 __all__ = ["gravity_torques", "gravity_torques_series", "rigid_end_effector_pose_series"]
@@ -74,7 +75,7 @@ def _rigid_walk(q_joint, D, pj, uj, mr, mm, A, tmp, R):
     return r0, r1, r2
 
 
-@njit(cache=True)
+@kernel
 def _rigid_series(Qj, D, tau, ee_r, ee_A):
     """Per pose Qj[i] (n, nj) of the undeformed robot: the gravity torques tau[i] (nj,)
     tau_j = -u_j . sum_{b outboard of j} (r_b - p_j) x m_b g, the end-effector point

@@ -16,6 +16,7 @@ section's stress points then follow from section.stresses.
 import numpy as np
 from numba import njit
 
+from .jit import kernel
 from .kinematics import _chain_walk, _chain_workspace, chain
 
 LOAD_NAMES = ("N", "Qy", "Qz", "Mx", "My", "Mz")
@@ -69,7 +70,7 @@ def _root_loads_one(q, v, acc, D, P, K, F, Mo, out):
                               + root_A[lk, 2, k] * Mo[lk, 2])
 
 
-@njit(cache=True)
+@kernel
 def root_loads_series(Q, V, ACC, D):
     """Section loads (n, n_links, 6) at every link root for the samples (Q, V, ACC) (n, n_q), and
     the end-effector pose the same walk passes by: position (n, 3) [m] and frame (n, 3, 3) (as

@@ -49,7 +49,7 @@ from flexrobot_common.errors import UserError
 from . import integrate
 from . import model as direct_model
 from .gearbox import gear_torque
-from .jit import internal
+from .jit import internal, kernel
 from .kinematics import _copy_mat, _copy_vec, _link_jacobians, _link_point, _matmul3, _matvec, _rot_axis_into
 
 CHOICES = ("auto", "direct", "recursive")
@@ -238,7 +238,7 @@ def _cholesky_solve_columns(L, n, X):
 
 
 # ----------------------------------------------------------------------------- the recursion
-@njit(cache=True)
+@kernel
 def generalized_forces(q, dq, tau_motor, D):
     """Applied generalized forces Q (n,): Q_M = tau - tau_gear, Q_A = tau_gear, Q_e = -K_el q_e - D_el dq_e
     (model.py's rhs + h), with the block-diagonal K_el, D_el applied link by link (O(n))."""
@@ -625,7 +625,7 @@ def _forward_accelerations(D, Q, m_M, s_MA, presc, y_p, W, y):
             _copy_vec(Ao, Ap)
 
 
-@njit(cache=True)
+@kernel
 def subsystem_solve_into(q, dq, D, Q, m_M, s_MA, s_AA, S_el, presc, y_p, W, y):
     """subsystem_solve with the Ritz block S_el = ce D_el + ke K_el given (constant over a run), the
     workspace W (a RecursionWork, recursion_workspace) and the result written into y (n,)."""
@@ -679,7 +679,7 @@ def _recursive_newton(it, q, v, tau, acc_new, D, W):
     return big
 
 
-@njit(cache=True)
+@kernel
 def genalpha_run(D, x0, ref, gains, tangent, settings):
     """integrate.genalpha_run with each Newton iteration done by the O(n) recursion.
 
