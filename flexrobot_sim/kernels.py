@@ -5,9 +5,11 @@
 surprise.  It runs the real code paths on tiny robots rather than compiling by hand-written
 signatures, so every argument type is exactly what a simulation passes:
 
-  direct and recursive dynamics (integrator, static start, feed-forward, end effector, root loads),
-  prescribed joints, the model's other entry points (energy, accelerations, gravity torques), and
-  the fatigue kernels (the accumulator's feed and result, batch rainflow, Haigh, Woehler).
+  the rigid robot's walk (gravity compensation, rigid end-effector pose), direct and recursive
+  dynamics (integrator, static start, feed-forward, end effector, root loads), prescribed joints,
+  the model's other entry points (energy, accelerations, gravity torques), the damage
+  accumulator's feed and result, and the other fatigue kernels (the periodic steady state's
+  counting, batch rainflow, Haigh, Woehler).
 
 The kernels take no layout-dependent types (ModelData holds the robot as arrays of fixed rank,
 so one compiled signature serves 1..N links, any shape-function count and any joint kinds:
@@ -275,7 +277,8 @@ def _run_groups(numbers: list[int], out) -> None:
 # The two halves of a parallel warm-up (group numbers), each about 26-27 s of compiling: the direct
 # group (the chain walk, then a simulation), the model's other entry points (Python over kernels
 # compiled by then) and the fatigue kernels, against the rigid walk, the accumulator and the
-# recursion (measured: Performance in the README).  The rigid walk and the accumulator come first
+# recursion (2026-12-18, python -m flexrobot_sim.kernels, fresh cache, three runs: 24.5-25.8 + 0.0
+# + 1.9-2.1 s against 3.2-3.4 + 2.4-2.5 + 21.0-21.5 s).  The rigid walk and the accumulator come first
 # in theirs: the other half's simulation and periodic counting find them cached.  The direct group
 # compiles the chain walk on its own, through chain(), before the simulation: compiled inside the
 # stepper's compile (genalpha_run -> mass_and_rhs -> chain -> _chain_walk) the same walk took
