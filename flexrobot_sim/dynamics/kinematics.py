@@ -347,8 +347,8 @@ def _chain_workspace(D, jacobians):
     return P, K
 
 
-# a call from chain() and the root loads (numba-IR inlined into each of the then three callers it took
-# ~70 s to compile; inlined into chain() alone it saved ~3 % of chain()'s time for ~9 s of compile)
+# a call from chain() and the root loads (numba-IR inlined into each of its callers, three then, it
+# took ~70 s to compile; inlined into chain() alone it saved ~3 % of chain()'s time for ~9 s of compile)
 @internal
 def _chain_walk(q, dq, ddq, D, P, K):
     """The one forward pass along the chain (issue 15): joint offset -> fixed rotation -> axis
