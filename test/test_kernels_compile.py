@@ -95,13 +95,14 @@ def test_fatigue_variants_reuse_the_kernels(warm):
     from flexrobot_fatigue.woehler import MINER_VARIANTS
 
     t = np.arange(50.0) * 1e-3
+    sigma, tau = 3e8 * np.sin(40 * t), 1e8 * np.cos(40 * t)
+    mat = get_material("S355")
     for haigh in HAIGH_METHODS:
         for miner in MINER_VARIANTS:
-            acc = DamageAccumulator(get_material("S355"), angles_deg=[0.0, 30.0, 60.0], haigh=haigh, miner=miner)
-            acc.feed(t, 3e8 * np.sin(40 * t), 1e8 * np.cos(40 * t))
+            acc = DamageAccumulator(mat, angles_deg=[0.0, 30.0, 60.0], haigh=haigh, miner=miner)
+            acc.feed(t, sigma, tau)
             acc.result()
-            analyse_period(3e8 * np.sin(40 * t), 1e8 * np.cos(40 * t), get_material("S355"), t_cycle_s=0.05,
-                           angles_deg=[0.0, 45.0], haigh=haigh, miner=miner)
+            analyse_period(sigma, tau, mat, t_cycle_s=0.05, angles_deg=[0.0, 45.0], haigh=haigh, miner=miner)
     assert not _new_signatures(warm)
 
 

@@ -2,7 +2,7 @@
 
 `kernel` is njit(cache=True) without the C-callback wrapper numba otherwise compiles for every
 dispatcher (a cfunc, for passing the kernel as a first-class function value, which nothing here
-does): about 0.5 s less cold compilation over the simulation's kernels, the same machine code.
+does): about 0.4 s less LLVM work over the simulation's kernels, the same machine code.
 
 `internal` is `kernel` without the CPython entry wrapper as well, for the kernels that only other
 kernels call: the entry wrapper unboxes every argument (ModelData's 36 arrays included), which cost
